@@ -20,9 +20,16 @@ __all__ = ["main", "build_parser"]
 # Modules with `register(subparsers)`; add yours here.
 COMMAND_MODULES: tuple[str, ...] = (
     "rapid.cell.cli",
+    "rapid.plan.cli",
+    "rapid.store.cli",
+    "rapid.twin.cli",
 )
 # Modules with `register_bench(bench_subparsers)`.
-BENCH_MODULES: tuple[str, ...] = ()
+BENCH_MODULES: tuple[str, ...] = (
+    "rapid.kinematics.cli",
+    "rapid.motion.cli",
+    "rapid.sequencing.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
