@@ -329,9 +329,7 @@ class CellSpec(_Spec):
     @property
     def qdd_max(self) -> np.ndarray:
         """(7,) acceleration limits after the safety scale: [m/s^2, rad/s^2 x 6]."""
-        return self.safety.accel_scale * np.array(
-            [self.gantry.max_accel_m_s2, *self.arm.max_accel]
-        )
+        return self.safety.accel_scale * np.array([self.gantry.max_accel_m_s2, *self.arm.max_accel])
 
     def q_home(self) -> np.ndarray:
         """A safe home: gantry mid-travel, socket pointing down ~0.26 m above the pack's centre."""
@@ -347,7 +345,9 @@ class CellSpec(_Spec):
         """Plate pose for gantry position(s) q0 [m]; shape `(..., 4, 4)`."""
         q0 = np.asarray(q0, dtype=float)
         T = np.broadcast_to(self.gantry.origin.matrix(), (*q0.shape, 4, 4)).copy()
-        T[..., :3, 3] += q0[..., None] * (self.gantry.origin.matrix()[:3, :3] @ self.gantry.axis.array())
+        T[..., :3, 3] += q0[..., None] * (
+            self.gantry.origin.matrix()[:3, :3] @ self.gantry.axis.array()
+        )
         return T
 
     def T_gantry_urbase(self) -> np.ndarray:

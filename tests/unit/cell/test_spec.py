@@ -35,10 +35,10 @@ def test_toml_round_trip(tmp_path):
 @pytest.mark.parametrize(
     ("toml", "path_fragment"),
     [
-        ('[gantry]\ntravel_m = -1\n', "gantry.travel_m"),
+        ("[gantry]\ntravel_m = -1\n", "gantry.travel_m"),
         ('[gantry]\ntravel_m = "long"\n', "gantry.travel_m"),
         ('[tool]\nextension = "9in"\n', "tool.extension"),
-        ('[arm]\njoint_lower = [0, 0]\n', "arm"),
+        ("[arm]\njoint_lower = [0, 0]\n", "arm"),
         ("[battery.placement.orientation]\nx = 1\ny = 1\nz = 0\nw = 0\n", "battery.placement"),
         ("[workspace.min]\nx = 5\ny = 0\nz = 0\n", "workspace"),
         ("[nonsense]\na = 1\n", "nonsense"),
