@@ -1,0 +1,162 @@
+"""Plan JSON in and out, with errors that name the JSON path at fault.
+
+`load_plan(path)` / `loads_plan(text)` / `plan_from_dict(data)` validate everything (types, units,
+unit quaternions, unique ids, step references) and raise `PlanError` whose `path` is the first JSON
+path at fault (`steps[1].parts[3].pose.orientation`) and whose `errors` lists every problem as
+(path, message). `save_plan(plan, path)` writes atomically (temporary file + rename).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import pydantic
+
+from rapid.errors import PlanError
+from rapid.errors import ValidationError as RapidValidationError
+from rapid.plan.models import Plan
+
+__all__ = [
+    "format_path",
+    "plan_from_dict",
+    "loads_plan",
+    "load_plan",
+    "dumps_plan",
+    "save_plan",
+    "MAX_PLAN_BYTES",
+]
+
+MAX_PLAN_BYTES = 64 * 1024 * 1024
+"""Plans larger than this are refused before parsing."""
+
+
+def format_path(loc: tuple[Any, ...]) -> str:
+    """A pydantic error location as a JSON path: `("steps", 1, "pose")` -> `steps[1].pose`."""
+    out = ""
+    for item in loc:
+        if isinstance(item, int):
+            out += f"[{item}]"
+        else:
+            out += ("." if out else "") + str(item)
+    return out or "<root>"
+
+
+def _problems(exc: pydantic.ValidationError, prefix: str = "") -> list[tuple[str, str]]:
+    problems: list[tuple[str, str]] = []
+    for err in exc.errors():
+        inner = (err.get("ctx") or {}).get("error")
+        base = format_path(err["loc"])
+        if isinstance(inner, RapidValidationError) and inner.errors:
+            # A cross-field check that already knows its own paths (relative to the model it ran on).
+            for path, msg in inner.errors:
+                if base == "<root>":
+                    problems.append((prefix + path, msg))
+                else:
+                    problems.append((f"{prefix}{base}.{path}" if path else prefix + base, msg))
+            continue
+        msg = err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, ") :]
+        if err["type"] not in ("missing", "extra_forbidden") and "input" in err:
+            shown = repr(err["input"])
+            if len(shown) <= 60:
+                msg = f"{msg} (got {shown})"
+        problems.append((prefix + base, msg))
+    return problems
+
+
+def _raise(problems: list[tuple[str, str]], source: str) -> None:
+    path, msg = problems[0]
+    more = f" (and {len(problems) - 1} more problem(s))" if len(problems) > 1 else ""
+    where = f"{source}: " if source else ""
+    raise PlanError(f"{where}{msg}{more}", path=path, errors=problems)
+
+
+def plan_from_dict(data: Any, source: str = "") -> Plan:
+    """Validate a decoded JSON document as a `Plan`; `PlanError` names every path at fault.
+
+    Validation is strict as JSON is: a string is never a number or a boolean, nor a float an int.
+    """
+    if not isinstance(data, dict):
+        _raise([("<root>", f"a plan is a JSON object, got {type(data).__name__}")], source)
+    try:
+        text = json.dumps(data, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        _raise([("<root>", f"not a JSON document: {exc}")], source)
+    except RecursionError:
+        _raise([("<root>", "not a JSON document: nested too deeply")], source)
+    try:
+        # Strict JSON validation: "1.5" is not a number and "true" is not a boolean.
+        return Plan.model_validate_json(text, strict=True)
+    except pydantic.ValidationError as exc:
+        _raise(_problems(exc), source)
+    except RapidValidationError as exc:  # pragma: no cover - raised outside pydantic's wrapping
+        _raise(exc.errors or [(exc.path or "<root>", str(exc))], source)
+    raise AssertionError("unreachable")
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def _decode(text: str | bytes, source: str) -> Any:
+    if len(text) > MAX_PLAN_BYTES:
+        _raise([("<root>", f"plan is larger than {MAX_PLAN_BYTES} bytes")], source)
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            _raise([("<root>", f"not UTF-8 at byte {exc.start}")], source)
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        _raise(
+            [("<root>", f"not valid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}")],
+            source,
+        )
+    except ValueError as exc:  # NaN / Infinity, or numbers too long for int()
+        _raise([("<root>", f"not valid JSON: {exc}")], source)
+    except RecursionError:
+        _raise([("<root>", "not valid JSON: nested too deeply")], source)
+
+
+def loads_plan(text: str | bytes, source: str = "") -> Plan:
+    """Parse and validate plan JSON text."""
+    return plan_from_dict(_decode(text, source), source)
+
+
+def load_plan(path: str | os.PathLike[str]) -> Plan:
+    """Read and validate a plan JSON file."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise PlanError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    return loads_plan(raw, source=str(p))
+
+
+def dumps_plan(plan: Plan, indent: int | None = 2) -> str:
+    """The plan as JSON text (`null` for unknown values, so the layout is always complete)."""
+    return plan.model_dump_json(indent=indent) + "\n"
+
+
+def save_plan(plan: Plan, path: str | os.PathLike[str]) -> Path:
+    """Write `plan` to `path` atomically; returns the path."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    text = dumps_plan(plan)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
