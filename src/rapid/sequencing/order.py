@@ -138,9 +138,9 @@ def _positions(targets: np.ndarray, what: str) -> np.ndarray:
         raise ValidationError(
             f"need positions (n, 3) or poses (n, 4, 4) [m], got shape {targets.shape}", path=what
         )
-    bad = np.argwhere(~np.all(np.isfinite(targets.reshape(len(targets), -1)), axis=1))
+    bad = np.flatnonzero(~np.isfinite(targets).all(axis=tuple(range(1, targets.ndim))))
     if len(bad):
-        raise ValidationError("is not finite", path=f"{what}[{int(bad[0][0])}]")
+        raise ValidationError("is not finite", path=f"{what}[{int(bad[0])}]")
     return p
 
 
