@@ -32,6 +32,7 @@ from rapid.sequencing.exact import HELD_KARP_MAX_TASKS, held_karp
 from rapid.sequencing.lkh import solve_lkh
 from rapid.sequencing.nearest import nearest_neighbour
 from rapid.sequencing.ortools_solver import solve_ortools
+from rapid.sequencing.parts import looks_like_parts, part_tcp_poses
 
 if TYPE_CHECKING:
     from rapid.cell.spec import CellSpec
@@ -178,7 +179,8 @@ def order_tasks(
 ) -> TaskOrder:
     """Order tasks as a TSP from the depot. Frames: targets and depot in one frame (`world`).
 
-    - `targets`: task TCP positions `(n, 3)` [m] or task poses `T_world_tcp` `(n, 4, 4)`;
+    - `targets`: task TCP positions `(n, 3)` [m], task poses `T_world_tcp` `(n, 4, 4)`, or plan
+      parts (`rapid.plan.models.Part`, poses in `battery`; see `part_tcp_poses`);
     - `depot`: the robot's start: a TCP position `(3,)`, a pose `(4, 4)`, or a configuration
       `q = [gantry_m, j1..j6]` `(7,)` (its TCP from forward kinematics with `spec`, default
       `CellSpec.default()`);
@@ -192,7 +194,10 @@ def order_tasks(
 
     Returns a `TaskOrder`; bad input raises `ValidationError` naming the argument at fault.
     """
-    tgt = np.asarray(targets, dtype=float)
+    if looks_like_parts(targets):
+        tgt = part_tcp_poses(targets, spec)
+    else:
+        tgt = np.asarray(targets, dtype=float)
     if tgt.ndim == 1 and tgt.size == 0:
         tgt = tgt.reshape(0, 3)
     dep = np.asarray(depot, dtype=float)

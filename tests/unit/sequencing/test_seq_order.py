@@ -148,3 +148,22 @@ def test_hostile_inputs_name_the_argument(kwargs: dict, path: str) -> None:
     with pytest.raises(ValidationError) as info:
         order_tasks(args.pop("targets"), args.pop("depot"), **args)
     assert info.value.path == path
+
+
+def test_plan_parts_are_ordered_by_their_world_positions(spec: CellSpec) -> None:
+    from rapid.geometry import Pose
+    from rapid.plan.models import Part, PartKind
+
+    T_world_battery = spec.T_world_battery()
+    p_battery = _points(5, 9) - T_world_battery[:3, 3]
+    parts = [
+        Part(id=f"screw_{i}", label="screw", kind=PartKind.SCREW, pose=Pose.from_xyz(*p))
+        for i, p in enumerate(p_battery)
+    ]
+    p_world = p_battery @ T_world_battery[:3, :3].T + T_world_battery[:3, 3]
+    by_parts = order_tasks(parts, spec.q_home(), spec=spec)
+    assert by_parts.order == order_tasks(p_world, spec.q_home(), spec=spec).order
+    unregistered = [*parts[:2], Part(id="nut_x", label="nut", kind=PartKind.NUT)]
+    with pytest.raises(ValidationError, match="nut_x") as info:
+        order_tasks(unregistered, spec.q_home())
+    assert info.value.path == "targets[2].pose"
