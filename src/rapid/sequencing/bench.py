@@ -1,6 +1,6 @@
 """`rapid bench tsp`: tour length and solve time of the task-ordering solvers on one instance.
 
-Instance (`tsp_instance`): `n = 68` is the Ioniq 5 top cover's fasteners (step 2 of
+Instance (`tsp_instance`): `n = 68` is the Ioniq 5 top cover's fasteners (step `s02` of
 `rapid.plan.templates.ioniq5()`), placed in `world` by the cell's battery placement; `n < 68` a
 seeded random subset of them; `n > 68` seeded uniform random points over the cover's top face. The
 depot is the TCP at the home configuration `spec.q_home()`. Routes are open paths from the depot
@@ -27,10 +27,12 @@ from rapid.sequencing.lkh import solve_lkh
 from rapid.sequencing.nearest import nearest_neighbour
 from rapid.sequencing.order import DEFAULT_SOLVER
 from rapid.sequencing.ortools_solver import solve_ortools
+from rapid.sequencing.parts import part_tcp_poses
 
 __all__ = ["TspInstance", "top_cover_fasteners", "tsp_instance", "run_tsp_bench"]
 
 N_TOP_COVER = 68
+TOP_COVER_STEP = "s02"  # the cover fasteners of `rapid.plan.templates.ioniq5()`
 
 
 @dataclass(frozen=True)
@@ -46,27 +48,11 @@ class TspInstance:
 
 
 def top_cover_fasteners(spec: CellSpec) -> np.ndarray:
-    """Positions `(68, 3)` in `world` [m] of the Ioniq 5 top cover's fasteners."""
-    import json
-    from pathlib import Path
+    """TCP positions `(68, 3)` in `world` [m] of the Ioniq 5 top cover's fasteners (step `s02`)."""
+    from rapid.plan.templates import ioniq5
 
-    data = json.loads(
-        (
-            Path(__file__).parents[3]
-            / "../shared/reference/data/arpa_ws_hyundai_ioniq_parts_list.json"
-        ).read_text()
-    )
-    keep: list[np.ndarray] = []
-    for label, xyz in data.items():
-        if label.startswith(("Nut", "Screw_")):
-            p = np.asarray(xyz, dtype=float)
-            if all(np.linalg.norm(p - q) > 0.02 for q in keep):
-                keep.append(p)
-    P = np.array(keep[:N_TOP_COVER])
-    P[:, :2] -= P[:, :2].mean(axis=0)
-    P[:, 2] = P[:, 2] - P[:, 2].max() + spec.battery.size_m[2]
-    T = spec.T_world_battery()
-    return P @ T[:3, :3].T + T[:3, 3]
+    step = next(s for s in ioniq5(spec).steps if s.id == TOP_COVER_STEP)
+    return part_tcp_poses(step.parts, spec)[:, :3, 3]
 
 
 def tsp_instance(n: int, seed: int, spec: CellSpec | None = None) -> TspInstance:
@@ -78,6 +64,8 @@ def tsp_instance(n: int, seed: int, spec: CellSpec | None = None) -> TspInstance
         raise ValidationError(f"must be >= 1, got {n}", path="n")
     p_depot = fk_tcp(spec, spec.q_home())[:3, 3]
     fasteners = top_cover_fasteners(spec)
+    if len(fasteners) != N_TOP_COVER:  # pragma: no cover - the template changed
+        raise RuntimeError(f"template step {TOP_COVER_STEP} has {len(fasteners)} fasteners, not 68")
     rng = np.random.default_rng(seed)
     if n == len(fasteners):
         return TspInstance(fasteners, p_depot, "ioniq5 top-cover fasteners")

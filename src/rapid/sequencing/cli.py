@@ -77,7 +77,9 @@ def _bench_tsp(args: argparse.Namespace) -> int:
     )
     table = Table()
     for col in ("solver", "limit s", "tour m", "gap to best", "worst gap", "median solve s", ""):
-        table.add_column(col, justify="left" if col in ("solver", "") else "right")
+        table.add_column(
+            col, justify="left" if col in ("solver", "") else "right", no_wrap=col == "solver"
+        )
     for r in rows:
         limit = r.get("time_limit_s")
         table.add_row(
