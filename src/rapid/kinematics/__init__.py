@@ -1,4 +1,5 @@
-"""Kinematics of the 7-DoF chain: FK, Jacobian, manipulability, closed-form IK."""
+"""Kinematics of the 7-DoF chain q = [gantry_m, j1..j6]: FK, Jacobian, manipulability, closed-form
+UR IK, the gantry enumeration (`GantryIK`) and a KDL-style iterative baseline."""
 
 from rapid.kinematics.fk import (
     arm_link_transforms,
@@ -7,5 +8,33 @@ from rapid.kinematics.fk import (
     fk_tcp,
     forward_kinematics,
 )
+from rapid.kinematics.gantry import (
+    DEFAULT_GANTRY_OFFSETS_M,
+    GantryIK,
+    IKBatchResult,
+    IKFilters,
+    IKResult,
+    IKWeights,
+)
+from rapid.kinematics.jacobian import jacobian, manipulability
+from rapid.kinematics.ur_ik import URAnalyticIK, nearest_representatives, ur_ik, ur_ik_batch
 
-__all__ = ["arm_link_transforms", "check_q", "dh_transform", "fk_tcp", "forward_kinematics"]
+__all__ = [
+    "DEFAULT_GANTRY_OFFSETS_M",
+    "GantryIK",
+    "IKBatchResult",
+    "IKFilters",
+    "IKResult",
+    "IKWeights",
+    "URAnalyticIK",
+    "arm_link_transforms",
+    "check_q",
+    "dh_transform",
+    "fk_tcp",
+    "forward_kinematics",
+    "jacobian",
+    "manipulability",
+    "nearest_representatives",
+    "ur_ik",
+    "ur_ik_batch",
+]
