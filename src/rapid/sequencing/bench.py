@@ -8,7 +8,9 @@ depot is the TCP at the home configuration `spec.q_home()`. Routes are open path
 
 Every solver runs `repeats` times (LKH with seeds `seed + 1 .. seed + repeats`); rows report the
 median tour and the median solve time. The best tour known is the shortest of every tour seen plus
-a long OR-Tools run (`best_s`) and a many-run LKH (`best_lkh_runs`).
+a long OR-Tools run (`best_s`) and a many-run LKH (`best_lkh_runs`); then the integer program of
+`rapid.sequencing.certify` (within `certify_s`, 0 skips it) proves it optimal or replaces it by the
+optimum (`proven_optimal` on the `best_known` row).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from rapid.cell.spec import CellSpec
 from rapid.errors import ValidationError
+from rapid.sequencing.certify import optimal_route_milp
 from rapid.sequencing.costs import euclidean_matrix, route_cost
 from rapid.sequencing.lkh import solve_lkh
 from rapid.sequencing.nearest import nearest_neighbour
@@ -95,6 +98,7 @@ def run_tsp_bench(
     ortools_limits_s: Sequence[float] = (0.2, 1.0),
     best_s: float = 10.0,
     best_lkh_runs: int = 50,
+    certify_s: float = 60.0,
     closed: bool = False,
     spec: CellSpec | None = None,
     progress: Callable[[str], None] | None = None,
@@ -159,6 +163,21 @@ def run_tsp_bench(
     seen = min(r["tour_min_m"] for r in rows)
     if seen < best["tour_m"] - 1e-12:
         best = {**best, "tour_m": seen, "source": best["source"] + "; a repeat found shorter"}
+    best["proven_optimal"] = False
+    if certify_s > 0:
+        say("certifying with the integer program")
+        t0 = time.perf_counter()
+        exact = optimal_route_milp(W, closed, time_limit_s=certify_s)
+        if exact is None:
+            best["source"] += f"; not certified within {certify_s:g} s"
+        else:
+            opt = exact[1]
+            best["source"] += (
+                f"; integer-program optimum {opt:.6f} m in {time.perf_counter() - t0:.2f} s"
+            )
+            if opt < best["tour_m"] - 1e-9:
+                best.update(tour_m=opt, tour_min_m=opt, tour_max_m=opt)
+            best["proven_optimal"] = best["tour_m"] <= opt + 1e-9
     rows.append(best)
 
     for r in rows:

@@ -34,6 +34,12 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         "--best-s", type=float, default=10.0, help="long OR-Tools run for the best tour [s]"
     )
     p.add_argument("--best-lkh-runs", type=int, default=50, help="LKH runs for the best tour")
+    p.add_argument(
+        "--certify-s",
+        type=float,
+        default=60.0,
+        help="time for the integer program that proves the best tour optimal [s]; 0 skips",
+    )
     p.add_argument("--closed", action="store_true", help="closed tours back to the depot")
     p.add_argument("--json", metavar="PATH", help="write the rows as JSON")
     p.set_defaults(handler=_bench_tsp)
@@ -54,6 +60,8 @@ def _bench_tsp(args: argparse.Namespace) -> int:
             raise ValidationError(f"must be > 0, got {getattr(args, name)}", path=f"--{name}")
     if any(not s > 0 for s in args.ortools_limits):
         raise ValidationError(f"must be > 0, got {args.ortools_limits}", path="--ortools-limits")
+    if not args.certify_s >= 0:
+        raise ValidationError(f"must be >= 0, got {args.certify_s}", path="--certify-s")
     if args.best_lkh_runs < 1:
         raise ValidationError(f"must be >= 1, got {args.best_lkh_runs}", path="--best-lkh-runs")
 
@@ -67,6 +75,7 @@ def _bench_tsp(args: argparse.Namespace) -> int:
             ortools_limits_s=args.ortools_limits,
             best_s=args.best_s,
             best_lkh_runs=args.best_lkh_runs,
+            certify_s=args.certify_s,
             closed=args.closed,
             progress=lambda msg: status.update(f"rapid bench tsp: {msg}"),
         )
@@ -92,7 +101,9 @@ def _bench_tsp(args: argparse.Namespace) -> int:
             "default" if r["default"] else "",
         )
     console.print(table)
-    console.print(f"best_known: {rows[-1]['source']}")
+    best = rows[-1]
+    proven = " (proven optimal)" if best["proven_optimal"] else ""
+    console.print(f"best_known{proven}: {best['source']}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
         console.print(f"wrote {args.json}")

@@ -55,6 +55,7 @@ def test_rows_rank_the_solvers_against_the_best_tour(spec: CellSpec) -> None:
     assert by["lkh"]["gap_to_best"] <= 0.005
     assert by["nearest"]["tour_m"] >= by["lkh"]["tour_m"]
     assert by["ortools"]["solve_s"] >= 0.05 * 0.9  # guided local search uses its whole budget
+    assert rows[-1]["proven_optimal"] is True  # the integer program closes 15 tasks at once
 
 
 def test_cli_writes_json_rows(tmp_path, capsys) -> None:
@@ -76,3 +77,15 @@ def test_cli_writes_json_rows(tmp_path, capsys) -> None:
 def test_cli_rejects_bad_arguments(bad: list[str], capsys) -> None:
     assert main(["bench", "tsp", *bad]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_default_solver_orders_the_68_cover_fasteners_within_half_a_percent(spec: CellSpec) -> None:
+    from rapid.sequencing import order_tasks
+    from rapid.sequencing.certify import optimal_route_milp
+
+    inst = tsp_instance(N_TOP_COVER, seed=0, spec=spec)
+    result = order_tasks(inst.p_world_tasks, spec.q_home(), spec=spec)
+    optimum = optimal_route_milp(inst.matrix(), time_limit_s=30.0)
+    assert optimum is not None
+    assert result.length <= 1.005 * optimum[1]
+    assert result.solve_s < 2.0  # the bench records <= 0.2 s; a loaded CI machine gets slack
