@@ -21,6 +21,12 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--n", type=int, default=68, help="number of tasks (default 68)")
     p.add_argument("--seed", type=int, default=0, help="instance / LKH seed (default 0)")
+    p.add_argument(
+        "--cost",
+        choices=("euclidean", "joint"),
+        default="euclidean",
+        help="edge weights: TCP distance [m] (default) or the IK's weighted joint distance d_J",
+    )
     p.add_argument("--repeats", type=int, default=5, help="runs per solver (default 5)")
     p.add_argument(
         "--ortools-limits",
@@ -55,9 +61,8 @@ def _bench_tsp(args: argparse.Namespace) -> int:
     from rapid.errors import ValidationError
     from rapid.sequencing.bench import run_tsp_bench
 
-    for name in ("best_s",):
-        if not getattr(args, name) > 0:
-            raise ValidationError(f"must be > 0, got {getattr(args, name)}", path=f"--{name}")
+    if not args.best_s > 0:
+        raise ValidationError(f"must be > 0, got {args.best_s}", path="--best-s")
     if any(not s > 0 for s in args.ortools_limits):
         raise ValidationError(f"must be > 0, got {args.ortools_limits}", path="--ortools-limits")
     if not args.certify_s >= 0:
@@ -71,6 +76,7 @@ def _bench_tsp(args: argparse.Namespace) -> int:
         inst, rows = run_tsp_bench(
             args.n,
             args.seed,
+            cost=args.cost,
             repeats=args.repeats,
             ortools_limits_s=args.ortools_limits,
             best_s=args.best_s,
@@ -81,11 +87,14 @@ def _bench_tsp(args: argparse.Namespace) -> int:
         )
     route = "closed tour" if args.closed else "open path from the depot"
     console.print(
-        f"tsp: n={args.n} seed={args.seed} repeats={args.repeats} ({inst.source}; {route}; "
+        f"tsp: n={args.n} seed={args.seed} cost={args.cost} repeats={args.repeats} "
+        f"({inst.source}; {route}; "
         f"depot = TCP at q_home {[round(v, 3) for v in inst.p_world_depot.tolist()]} m)"
     )
     table = Table()
-    for col in ("solver", "limit s", "tour m", "gap to best", "worst gap", "median solve s", ""):
+    joint = args.cost == "joint"
+    cols = ["solver", "limit s", *(["tour d_J"] if joint else []), "tour m", "gap to best"]
+    for col in [*cols, "worst gap", "median solve s", ""]:
         table.add_column(
             col, justify="left" if col in ("solver", "") else "right", no_wrap=col == "solver"
         )
@@ -94,6 +103,7 @@ def _bench_tsp(args: argparse.Namespace) -> int:
         table.add_row(
             r["solver"],
             "" if limit is None else f"{limit:g}",
+            *([f"{r['tour_cost']:.4f}"] if joint else []),
             f"{r['tour_m']:.4f}",
             f"{100 * r['gap_to_best']:.2f} %",
             f"{100 * r['gap_worst']:.2f} %",

@@ -187,8 +187,9 @@ def order_tasks(
     - `cost="euclidean"`: distances between TCP positions [m] (the paper's);
       `cost="joint"`: the paper's weighted joint distance `d_J` between configurations: the depot
       must be a configuration `(7,)`; task configurations come from `configurations` `(n, 7)` or,
-      when omitted, from the closed-form IK's choice for each pose (`targets` as `(n, 4, 4)`), see
-      `rapid.sequencing.joint.task_configurations`;
+      when omitted, from the closed-form gantry IK's choice for each pose seen from the depot
+      (`targets` as poses `(n, 4, 4)` or parts; see `rapid.sequencing.joint.task_configurations`;
+      an unreachable task raises `UnreachableError`);
     - `closed`: add the return to the depot (default: open path);
     - `solver`, `time_limit_s`, `seed`: see `order_matrix`.
 

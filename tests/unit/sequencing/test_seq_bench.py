@@ -23,13 +23,14 @@ def spec() -> CellSpec:
 def test_instance_is_the_top_cover_fasteners_from_home(spec: CellSpec) -> None:
     inst = tsp_instance(N_TOP_COVER, seed=0, spec=spec)
     assert inst.p_world_tasks.shape == (68, 3)
-    np.testing.assert_allclose(inst.p_world_tasks, top_cover_fasteners(spec))
+    np.testing.assert_allclose(inst.T_world_tasks, top_cover_fasteners(spec))
+    assert np.allclose(inst.T_world_tasks[:, :3, 2], [0.0, 0.0, -1.0], atol=0.2)  # TCP z down
     np.testing.assert_allclose(inst.p_world_depot, fk_tcp(spec, spec.q_home())[:3, 3])
     assert np.all(spec.workspace.contains(inst.p_world_tasks))
 
 
 def test_smaller_n_is_a_seeded_subset_larger_n_random_points_over_the_cover(spec: CellSpec) -> None:
-    fasteners = top_cover_fasteners(spec)
+    fasteners = top_cover_fasteners(spec)[:, :3, 3]
     sub = tsp_instance(20, seed=3, spec=spec).p_world_tasks
     assert sub.shape == (20, 3)
     assert all(np.any(np.all(np.isclose(fasteners, p), axis=1)) for p in sub)
