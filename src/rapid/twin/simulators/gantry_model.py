@@ -1,0 +1,133 @@
+"""The gantry axis's motion: trapezoidal profiles, travel limits, stall and encoder faults.
+
+Time is read from `clock` (default `time.monotonic`) and the state advanced lazily in 1 ms steps, so
+the model needs no thread and tests can drive it with a fake clock. Units: m, m/s, m/s^2.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+__all__ = ["GantryAxis"]
+
+_DT = 1e-3
+_MAX_CATCHUP_S = 60.0
+
+
+class GantryAxis:
+    """One linear axis with limits `[0, travel_m]`, `vmax`, `amax` and an encoder of `resolution_m`."""
+
+    def __init__(
+        self,
+        travel_m: float,
+        vmax_m_s: float,
+        amax_m_s2: float,
+        resolution_m: float = 1e-3,
+        position_m: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.travel_m = travel_m
+        self.vmax = vmax_m_s
+        self.amax = amax_m_s2
+        self.resolution_m = resolution_m
+        self.clock = clock
+        self.p = position_m
+        self.v = 0.0
+        self.target: float | None = None
+        self.speed = vmax_m_s
+        self.default_speed = vmax_m_s
+        self.homed = True  # absolute encoder: the position is known at power-up
+        self.fault: str | None = None
+        self.stall_after_m: float | None = None
+        self.encoder_after_m: float | None = None
+        self._encoder_p: float | None = None  # last valid reading after an encoder fault
+        self._t = clock()
+
+    # ---- state ---------------------------------------------------------------------------------
+    @property
+    def moving(self) -> bool:
+        return self.target is not None and (abs(self.target - self.p) > 1e-9 or abs(self.v) > 1e-9)
+
+    def encoder_m(self) -> float:
+        """The encoder reading [m], quantised to its resolution."""
+        p = self._encoder_p if self._encoder_p is not None else self.p
+        return round(p / self.resolution_m) * self.resolution_m
+
+    # ---- commands ------------------------------------------------------------------------------
+    def move(self, target_m: float, speed_m_s: float | None = None) -> None:
+        self.advance()
+        self.target = target_m
+        self.speed = speed_m_s if speed_m_s is not None else self.default_speed
+
+    def home(self) -> None:
+        self.move(0.0, self.default_speed)
+        self.homed = True
+
+    def stop(self) -> None:
+        self.advance()
+        if self.target is None:
+            return
+        self.target = self.p + self.v * abs(self.v) / (2.0 * self.amax)
+        self.target = min(max(self.target, 0.0), self.travel_m)
+
+    def halt(self, fault: str) -> None:
+        """A fault: the drive stops at once and latches `fault`."""
+        self.advance()
+        self.v = 0.0
+        self.target = self.p
+        self.fault = fault
+
+    def reset(self) -> None:
+        self.advance()
+        self.fault = None
+        self._encoder_p = None
+        self.stall_after_m = None
+        self.encoder_after_m = None
+
+    # ---- integration ---------------------------------------------------------------------------
+    def advance(self) -> None:
+        now = self.clock()
+        elapsed = min(now - self._t, _MAX_CATCHUP_S)
+        self._t = now
+        if self.fault or not self.moving:
+            return
+        n = max(1, int(math.ceil(elapsed / _DT))) if elapsed > 0 else 0
+        dt = elapsed / n if n else 0.0
+        for _ in range(n):
+            if not self._step(dt):
+                break
+
+    def _step(self, dt: float) -> bool:
+        assert self.target is not None
+        d = self.target - self.p
+        sign = 1.0 if d > 0 else -1.0
+        v_des = sign * min(self.speed, math.sqrt(2.0 * self.amax * abs(d)))
+        dv = min(max(v_des - self.v, -self.amax * dt), self.amax * dt)
+        self.v += dv
+        step = self.v * dt
+        if step * d > 0 and abs(step) >= abs(d) and abs(self.v) <= 2.0 * self.amax * dt + 1e-3:
+            step = d
+            self.p = self.target
+            self.v = 0.0
+        else:
+            self.p += step
+        if self.stall_after_m is not None:
+            self.stall_after_m -= abs(step)
+            if self.stall_after_m <= 0:
+                self.stall_after_m = None
+                self.v, self.target, self.fault = 0.0, self.p, "STALL"
+                return False
+        if self.encoder_after_m is not None:
+            self.encoder_after_m -= abs(step)
+            if self.encoder_after_m <= 0:
+                self.encoder_after_m = None
+                self._encoder_p = self.p
+                self.v, self.target, self.fault = 0.0, self.p, "ENCODER"
+                return False
+        if not -1e-3 <= self.p <= self.travel_m + 1e-3:
+            self.p = min(max(self.p, 0.0), self.travel_m)
+            self.v, self.target, self.fault = 0.0, self.p, "LIMIT"
+            return False
+        return self.moving
