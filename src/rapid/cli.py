@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "rapid.plan.cli",
     "rapid.store.cli",
     "rapid.twin.cli",
+    "rapid.demo",
 )
 # Modules with `register_bench(bench_subparsers)`.
 BENCH_MODULES: tuple[str, ...] = (

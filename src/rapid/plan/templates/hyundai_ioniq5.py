@@ -206,7 +206,7 @@ def ioniq5(spec: CellSpec | None = None) -> Plan:
          nr, 80, 960, 2,
          _placeholders("s10", 80, "module screw", PartKind.SCREW, fastener=Fastener(drive=Drive.HEX)),
          ""),
-        ("s11", "module screws, second layer (M14)", "Take out second layer of M14 screws",
+        ("s11", "M14 module screws", "Take out second layer of M14 screws",
          Actor.ROBOT, [], "nut-runner (high torque) M14", None, 307, 2, [],
          "Table I gives no count: the M14 screws are all to be registered by a scan "
          f"(thread {ThreadSize.M14.value})"),
