@@ -44,6 +44,7 @@ import numpy as np
 
 from rapid.cell.spec import CellSpec
 from rapid.errors import KinematicsError
+from rapid.kinematics.jacobian import ur_gantry_manipulability
 from rapid.kinematics.ur_ik import DEFAULT_SINGULAR_TOL, N_FAMILIES, URAnalyticIK
 
 __all__ = [
@@ -223,23 +224,49 @@ class IKBatchResult:
         )
 
 
+_ORTHO_TOL = 1e-6
+
+
 def _check_pose(T: np.ndarray, name: str, batch: bool) -> np.ndarray:
+    """Shape, finiteness and rigidity of pose(s); `KinematicsError` naming the pose at fault."""
     T = np.asarray(T, dtype=float)
     want = "(N, 4, 4)" if batch else "(4, 4)"
     if (batch and (T.ndim != 3 or T.shape[1:] != (4, 4))) or (not batch and T.shape != (4, 4)):
         raise KinematicsError(f"{name} needs shape {want}, got {T.shape}")
-    if not np.all(np.isfinite(T)):
+    if batch:
+        if not np.all(np.isfinite(T)):
+            bad = int(np.flatnonzero(~np.isfinite(T).all(axis=(1, 2)))[0])
+            raise KinematicsError(f"{name}[{bad}] contains NaN or inf")
+        R = T[:, :3, :3]
+        err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
+        err = np.maximum(err, np.abs(np.linalg.det(R) - 1.0))
+        err = np.maximum(err, np.abs(T[:, 3, :] - (0.0, 0.0, 0.0, 1.0)).max(axis=1))
+        if np.any(err > _ORTHO_TOL):
+            bad = int(np.argmax(err))
+            raise KinematicsError(
+                f"{name}[{bad}] is not a rigid transform (rotation not orthonormal or last row "
+                f"not [0, 0, 0, 1]; error {err[bad]:.2e})"
+            )
+        return T
+    (a, b, c, x), (d, e, f, y), (g, h, i, z), last = T.tolist()
+    if not math.isfinite(a + b + c + d + e + f + g + h + i + x + y + z + sum(last)):
         raise KinematicsError(f"{name} contains NaN or inf")
-    R = T[..., :3, :3]
-    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
-    if np.any(err > 1e-6) or np.any(np.abs(np.linalg.det(R) - 1.0) > 1e-6):
-        bad = int(np.argmax(err)) if batch else None
-        where = f"{name}[{bad}]" if batch else name
+    # columns unit and orthogonal, right-handed (det = +1), last row [0, 0, 0, 1]
+    err = max(
+        abs(a * a + d * d + g * g - 1.0),
+        abs(b * b + e * e + h * h - 1.0),
+        abs(c * c + f * f + i * i - 1.0),
+        abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i),
+        abs(b * c + e * f + h * i),
+        abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1.0),
+        abs(last[0]) + abs(last[1]) + abs(last[2]) + abs(last[3] - 1.0),
+    )
+    if err > _ORTHO_TOL:
         raise KinematicsError(
-            f"{where}: rotation part is not orthonormal (|R^T R - I| = {err.max():.2e})"
+            f"{name} is not a rigid transform (rotation not orthonormal or last row not "
+            f"[0, 0, 0, 1]; error {err:.2e})"
         )
-    if np.any(np.abs(T[..., 3, :] - (0.0, 0.0, 0.0, 1.0)) > 1e-9):
-        raise KinematicsError(f"{name}: last row must be [0, 0, 0, 1]")
     return T
 
 
@@ -266,7 +293,7 @@ class GantryIK:
         offsets = np.asarray(gantry_offsets_m, dtype=float).reshape(-1)
         if offsets.size == 0 or not np.all(np.isfinite(offsets)):
             raise KinematicsError("gantry_offsets_m needs at least one finite offset")
-        self.gantry_offsets_m = np.sort(offsets)
+        self.gantry_offsets_m = np.unique(offsets)
         self.min_clearance_m = (
             self.filters.min_clearance_m
             if self.filters.min_clearance_m is not None
@@ -274,6 +301,8 @@ class GantryIK:
         )
         self.core = URAnalyticIK(spec.arm, singular_tol=self.filters.singular_tol)
         self.q_lower, self.q_upper = spec.q_lower, spec.q_upper
+        self._travel = (float(self.q_lower[0]), float(self.q_upper[0]))
+        self._off_range = (float(self.gantry_offsets_m[0]), float(self.gantry_offsets_m[-1]))
         self._w = np.asarray(self.weights.joint_weights, dtype=float)
         # fixed transforms: T_world_base(q0) = T_world_base0 translated by q0 * axis_world
         T_wb0 = spec.T_world_gantry(0.0) @ spec.T_gantry_urbase()
@@ -284,81 +313,132 @@ class GantryIK:
         T_tool0_tcp = spec.T_tool0_tcp()
         self._R_tcp_tool0 = T_tool0_tcp[:3, :3].T.copy()
         self._p_tcp_tool0 = -self._R_tcp_tool0 @ T_tool0_tcp[:3, 3]
+        # single-pose path: p_base_tool0 = A @ p_world_tcp + B @ (R_world_tcp flattened) + c
+        self._R_b_tcp = self._R_bw  # R_base_tool0 = R_bw @ R_wt @ R_tcp_tool0
         T_bg = np.linalg.inv(spec.T_gantry_urbase())
-        self._plate_b = T_bg[:3, 3].copy()  # plate underside centre in the base frame
-        self._up_b = T_bg[:3, 2].copy()  # plate normal (gantry z) in the base frame
+        self._plate_b = tuple(float(v) for v in T_bg[:3, 3])  # plate centre, base frame
+        self._up_b = tuple(float(v) for v in T_bg[:3, 2])  # plate normal (gantry z), base frame
+        arm = self.core
+        self._manip_dh = (arm.d1, arm.a2, arm.a3, arm.d4, arm.d5)
 
     # ---- public --------------------------------------------------------------------------------
     def gantry_candidates(self, q0_current: float) -> np.ndarray:
         """The distinct gantry positions tried from `q0_current` [m], clamped to the travel."""
-        c = np.clip(q0_current + self.gantry_offsets_m, self.q_lower[0], self.q_upper[0])
-        return np.unique(c)
+        lo, hi = self._travel
+        c = q0_current + self.gantry_offsets_m
+        if lo <= q0_current + self._off_range[0] and q0_current + self._off_range[1] <= hi:
+            return c
+        c = np.clip(c, lo, hi)
+        return c[np.concatenate(([True], c[1:] != c[:-1]))]
 
     def solve(self, T_world_tcp: np.ndarray, q_current: np.ndarray) -> IKResult:
-        """Ranked valid 7-DoF solutions for one TCP pose in `world` (empty when none)."""
+        """Ranked valid 7-DoF solutions for one TCP pose in `world` (empty when none).
+
+        Args:
+            T_world_tcp: `(4, 4)` goal of the socket tip (`tcp` frame) in `world` [m].
+            q_current: `(7,)` current configuration [m, rad]; the joint distance is measured from
+                it and the gantry candidates are centred on `q_current[0]`.
+        """
         T = _check_pose(T_world_tcp, "T_world_tcp", batch=False)
         qc = self._check_q(q_current, 1)[0]
-        g = self.gantry_candidates(qc[0])
+        g = self.gantry_candidates(float(qc[0]))
         R_b, p_b = self._base_tool0(T[None])
-        p = p_b[0][None, :] - g[:, None] * self._axis_base  # (G, 3)
-        out = self._enumerate(R_b[0], p, g, qc)
-        return self._single(out, len(g), g)
+        p = p_b[0] - g[:, None] * self._axis_base  # (G, 3)
+        e = self._enumerate(R_b[0], p, g, qc)
+        ok = e["ok"].ravel()
+        idx = np.flatnonzero(ok)
+        if idx.size > 1:
+            idx = idx[np.argsort(e["cost"].ravel()[idx], kind="stable")]
+        m = len(g)
+        r = e["q_arm"].reshape(-1, 6)[idx]
+        q = np.empty((idx.size, 7))
+        q[:, 0] = g[idx >> 3]
+        q[:, 1:] = r
+        d_ee = np.broadcast_to(e["d_ee"], (m, N_FAMILIES)).ravel()[idx]
+        area = e["area"].ravel()[idx]
+        with np.errstate(divide="ignore"):
+            return IKResult(
+                q=q,
+                cost=e["cost"].ravel()[idx],
+                joint_distance=e["dj"].ravel()[idx],
+                proximity=1.0 / d_ee,
+                area_penalty=1.0 / area,
+                clearance_m=d_ee,
+                triangle_area_m2=area,
+                manipulability=self._manipulability(r),
+                family=idx & 7,
+                candidates=m * N_FAMILIES,
+                gantry_candidates_m=g,
+            )
 
     def solve_batch(self, T_world_tcp: np.ndarray, q_current: np.ndarray) -> IKBatchResult:
-        """`solve` for N poses at once: `T_world_tcp` `(N, 4, 4)`, `q_current` `(7,)` or `(N, 7)`."""
+        """`solve` for N poses at once: `T_world_tcp` `(N, 4, 4)`, `q_current` `(7,)` or `(N, 7)`.
+
+        Vectorised over poses, candidates and families together (no Python loop over poses)."""
         T = _check_pose(T_world_tcp, "T_world_tcp", batch=True)
         n = T.shape[0]
         qc = self._check_q(q_current, n)
         G = len(self.gantry_offsets_m)
-        g = np.clip(qc[:, :1] + self.gantry_offsets_m, self.q_lower[0], self.q_upper[0])  # (N,G)
+        K = G * N_FAMILIES
+        lo, hi = self._travel
+        g = np.clip(qc[:, :1] + self.gantry_offsets_m, lo, hi)  # (N, G)
         dup = np.zeros_like(g, dtype=bool)
         dup[:, 1:] = g[:, 1:] == g[:, :-1]
         R_b, p_b = self._base_tool0(T)
-        p = p_b[:, None, :] - g[..., None] * self._axis_base  # (N, G, 3)
-        R_rep = np.repeat(R_b, G, axis=0)
-        out = self._enumerate(
-            R_rep, p.reshape(-1, 3), g.reshape(-1), np.repeat(qc, G, axis=0), dup.reshape(-1)
+        p = (p_b[:, None, :] - g[..., None] * self._axis_base).reshape(-1, 3)
+        e = self._enumerate(
+            np.repeat(R_b, G, axis=0),
+            p,
+            g.reshape(-1),
+            np.repeat(qc, G, axis=0)[:, None, :],
+            dup.reshape(-1, 1),
         )
-        K = G * N_FAMILIES
-        ok = out["valid"].reshape(n, K)
-        cost = np.where(ok, out["cost"].reshape(n, K), np.inf)
+        ok = e["ok"].reshape(n, K)
+        cost = np.where(ok, e["cost"].reshape(n, K), np.inf)
         order = np.argsort(cost, axis=1, kind="stable")
         rows = np.arange(n)[:, None]
+        oks = ok[rows, order]
 
         def take(a: np.ndarray, fill: float) -> np.ndarray:
-            a = a.reshape(n, K, *a.shape[1:])
-            mask = ok.reshape(n, K, *([1] * (a.ndim - 2)))
-            a = np.where(mask, a, fill)
-            return a[rows, order]
+            a = np.broadcast_to(a, (n * G, N_FAMILIES, *a.shape[2:])).reshape(n, K, *a.shape[2:])
+            a = a[rows, order]
+            return np.where(oks.reshape(n, K, *([1] * (a.ndim - 2))), a, fill)
 
-        mu = np.full(n * K, np.nan)
-        flat_ok = out["valid"].reshape(-1)
-        if flat_ok.any():
-            mu[flat_ok] = self._manipulability(out, flat_ok)
-        gc = np.where(dup, np.nan, g)
+        q = np.empty((n, K, 7))
+        q[..., 0] = np.repeat(g, N_FAMILIES, axis=1)[rows, order]
+        q[..., 1:] = e["q_arm"].reshape(n, K, 6)[rows, order]
+        q[~oks] = np.nan
+        mu = np.full((n, K), np.nan)
+        if oks.any():
+            mu[oks] = self._manipulability(q[oks][:, 1:])
+        d_ee = take(e["d_ee"], np.nan)
+        area = take(e["area"], np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            prox = np.where(oks, 1.0 / d_ee, np.inf)
+            pa = np.where(oks, 1.0 / area, np.inf)
         return IKBatchResult(
-            q=take(out["q"], np.nan),
+            q=q,
             cost=cost[rows, order],
-            joint_distance=take(out["joint_distance"], np.inf),
-            proximity=take(out["proximity"], np.inf),
-            area_penalty=take(out["area_penalty"], np.inf),
-            clearance_m=take(out["clearance_m"], np.nan),
-            triangle_area_m2=take(out["triangle_area_m2"], np.nan),
-            manipulability=take(mu, np.nan),
-            family=take(out["family"], -1).astype(int),
+            joint_distance=take(e["dj"], np.inf),
+            proximity=prox,
+            area_penalty=pa,
+            clearance_m=d_ee,
+            triangle_area_m2=area,
+            manipulability=mu,
+            family=np.where(oks, order & 7, -1),
             n_valid=ok.sum(axis=1),
             candidates=(~dup).sum(axis=1) * N_FAMILIES,
-            gantry_candidates_m=gc,
+            gantry_candidates_m=np.where(dup, np.nan, g),
         )
 
     # ---- internals -----------------------------------------------------------------------------
     def _check_q(self, q: np.ndarray, n: int) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape == (7,):
-            q = np.broadcast_to(q, (n, 7))
+            q = q[None] if n == 1 else np.broadcast_to(q, (n, 7))
         if q.shape != (n, 7):
             raise KinematicsError(f"q_current needs shape (7,) or ({n}, 7), got {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise KinematicsError("q_current contains NaN or inf")
         return q
 
@@ -366,9 +446,8 @@ class GantryIK:
         """`R_base_tool0 (N,3,3)` and the flange position `p (N,3)` at q0 = 0."""
         R_wt = T_world_tcp[:, :3, :3]
         p_wt = T_world_tcp[:, :3, 3]
-        R_w_tool0 = R_wt @ self._R_tcp_tool0
+        R_b = self._R_bw @ R_wt @ self._R_tcp_tool0
         p_w_tool0 = p_wt + R_wt @ self._p_tcp_tool0
-        R_b = self._R_bw @ R_w_tool0
         p_b = (p_w_tool0 - self._p_wb0) @ self._R_bw.T
         return R_b, p_b
 
@@ -380,128 +459,59 @@ class GantryIK:
         q_cur: np.ndarray,
         skip: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
-        """All (candidate, family) pairs, flattened to M = len(g) * 8 rows."""
-        m = len(g)
+        """All (candidate, family) pairs for M = len(g) candidates: arrays `(M, 8[, 6])`.
+
+        `q_cur` is `(7,)` (one pose) or `(M, 1, 7)`; `skip` `(M, 1)` masks duplicate candidates.
+        """
         core = self.core
-        q_arm, valid = core.solve_components(R_b, p_b)  # (m, 8, 6), (m, 8)
-        q_arm = q_arm.reshape(-1, 6)
-        valid = valid.reshape(-1)
-        qc_rows = q_cur if q_cur.ndim == 1 else np.repeat(q_cur, N_FAMILIES, axis=0)
-        qc_arm = qc_rows[..., 1:]
-        # nearest 2 pi representative within limits
+        q_arm, valid = core.solve_components(R_b, p_b)  # (M, 8, 6), (M, 8)
+        qc_arm = q_cur[..., 1:]
+        # nearest 2 pi representative within limits (only the elbow has a range below 4 pi)
         lo, hi = self.q_lower[1:], self.q_upper[1:]
-        k = np.round((qc_arm - q_arm) * (1.0 / _TAU))
-        r = q_arm + _TAU * k
+        r = q_arm + _TAU * np.rint((qc_arm - q_arm) * (1.0 / _TAU))
         r = np.where(r > hi, r - _TAU, r)
         r = np.where(r < lo, r + _TAU, r)
-        in_lim = ((r >= lo) & (r <= hi)).all(axis=1)
-        q0 = np.repeat(g, N_FAMILIES)
-        # geometry in the base frame
-        wrist = p_b - core.d6 * (R_b[..., :, 2] if R_b.ndim == 3 else R_b[:, 2])  # (m, 3)
-        wrist = np.repeat(wrist, N_FAMILIES, axis=0)
-        t1, t2 = q_arm[:, 0], q_arm[:, 1]
-        c2a = core.a2 * np.cos(t2)
-        elbow = np.stack([c2a * np.cos(t1), c2a * np.sin(t1), core.d1 + core.a2 * np.sin(t2)], 1)
-        u = elbow - self._plate_b
-        v = wrist - self._plate_b
-        area = 0.5 * np.linalg.norm(np.cross(u, v), axis=1)
-        if self.filters.clearance == "euclidean":
-            d_ee = np.linalg.norm(v, axis=1)
+        ok = valid & ((r >= lo) & (r <= hi)).all(axis=2)
+        # geometry in the base frame: plate P, elbow E (M, 8), wrist centre W (M, 1)
+        px_, py_, pz_ = self._plate_b
+        ux_, uy_, uz_ = self._up_b
+        d6 = core.d6
+        if R_b.ndim == 2:
+            z6x, z6y, z6z = R_b[0, 2], R_b[1, 2], R_b[2, 2]
         else:
-            d_ee = -(v @ self._up_b)
-        ok = valid & in_lim & (d_ee >= self.min_clearance_m)
+            z6x, z6y, z6z = R_b[:, 0, 2:3], R_b[:, 1, 2:3], R_b[:, 2, 2:3]
+        vx = p_b[:, 0:1] - d6 * z6x - px_
+        vy = p_b[:, 1:2] - d6 * z6y - py_
+        vz = p_b[:, 2:3] - d6 * z6z - pz_
+        t1, t2 = q_arm[..., 0], q_arm[..., 1]
+        c2a = core.a2 * np.cos(t2)
+        ex = c2a * np.cos(t1) - px_
+        ey = c2a * np.sin(t1) - py_
+        ez = (core.d1 - pz_) + core.a2 * np.sin(t2)
+        cx = ey * vz - ez * vy
+        cy = ez * vx - ex * vz
+        cz = ex * vy - ey * vx
+        area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+        if self.filters.clearance == "euclidean":
+            d_ee = np.sqrt(vx * vx + vy * vy + vz * vz)
+        else:
+            d_ee = -(vx * ux_ + vy * uy_ + vz * uz_)
+        ok &= d_ee >= self.min_clearance_m
         ok &= area >= self.filters.min_triangle_area_m2
         if self.filters.triangle_below_plate:
-            ok &= (u @ self._up_b < 0.0) & (v @ self._up_b < 0.0)
+            ok &= (ex * ux_ + ey * uy_ + ez * uz_ < 0.0) & (vx * ux_ + vy * uy_ + vz * uz_ < 0.0)
         if skip is not None:
-            ok &= ~np.repeat(skip, N_FAMILIES)
-        dq_arm = r - qc_arm
-        dq0 = q0 - qc_rows[..., 0]
+            ok &= ~skip
+        # cost
         w = self._w
-        dj = np.sqrt(w[0] * dq0 * dq0 + (dq_arm * dq_arm) @ w[1:])
-        with np.errstate(divide="ignore"):
-            prox = 1.0 / d_ee
-            pa = 1.0 / area
+        dq = r - qc_arm
+        dq0 = g[:, None] - q_cur[..., 0]
+        dj = np.sqrt(w[0] * dq0 * dq0 + (dq * dq) @ w[1:])
         W = self.weights
-        cost = W.joint * dj + W.proximity * prox + W.area * pa
-        q = np.empty((m * N_FAMILIES, 7))
-        q[:, 0] = q0
-        q[:, 1:] = r
-        return {
-            "q": q,
-            "valid": ok,
-            "cost": cost,
-            "joint_distance": dj,
-            "proximity": prox,
-            "area_penalty": pa,
-            "clearance_m": d_ee,
-            "triangle_area_m2": area,
-            "family": np.tile(np.arange(N_FAMILIES), m),
-            "p_tool0": np.repeat(p_b, N_FAMILIES, axis=0),
-            "wrist": wrist,
-            "elbow": elbow,
-            "R_b": R_b,
-        }
+        with np.errstate(divide="ignore"):
+            cost = W.joint * dj + W.proximity / d_ee + W.area / area
+        return {"q_arm": r, "ok": ok, "cost": cost, "dj": dj, "d_ee": d_ee, "area": area}
 
-    def _single(self, out: dict[str, np.ndarray], G: int, g: np.ndarray) -> IKResult:
-        ok = out["valid"]
-        idx = np.flatnonzero(ok)
-        if idx.size:
-            idx = idx[np.argsort(out["cost"][idx], kind="stable")]
-        mu = self._manipulability(out, idx) if idx.size else np.empty(0)
-        return IKResult(
-            q=out["q"][idx],
-            cost=out["cost"][idx],
-            joint_distance=out["joint_distance"][idx],
-            proximity=out["proximity"][idx],
-            area_penalty=out["area_penalty"][idx],
-            clearance_m=out["clearance_m"][idx],
-            triangle_area_m2=out["triangle_area_m2"][idx],
-            manipulability=mu,
-            family=out["family"][idx],
-            candidates=G * N_FAMILIES,
-            gantry_candidates_m=g,
-        )
-
-    def _manipulability(self, out: dict[str, np.ndarray], sel: np.ndarray) -> np.ndarray:
-        """Yoshikawa index of the selected rows, from the closed form's own geometry (base frame,
-        reference point the flange; see `rapid.kinematics.jacobian` for why that is exact)."""
-        core = self.core
-        q = out["q"][sel]
-        n = len(q)
-        t1, t2, t3 = q[:, 1], q[:, 2], q[:, 3]
-        t234 = t2 + t3 + q[:, 4]
-        c1, s1 = np.cos(t1), np.sin(t1)
-        c23, s23 = np.cos(t2 + t3), np.sin(t2 + t3)
-        s234, c234 = np.sin(t234), np.cos(t234)
-        R_b = out["R_b"]
-        if R_b.ndim == 2:
-            z6 = np.broadcast_to(R_b[:, 2], (n, 3))
-        else:
-            z6 = np.repeat(R_b[:, :, 2], N_FAMILIES, axis=0)[sel]
-        pe = out["p_tool0"][sel]
-        elbow = out["elbow"][sel]
-        zero, one = np.zeros(n), np.ones(n)
-        z1 = np.stack([s1, -c1, zero], axis=1)
-        p3 = elbow + core.a3 * np.stack([c1 * c23, s1 * c23, s23], axis=1)
-        p4 = p3 + core.d4 * z1
-        z4 = np.stack([c1 * s234, s1 * s234, -c234], axis=1)
-        zs = np.stack([np.stack([zero, zero, one], 1), z1, z1, z1, z4, z6], axis=1)  # (n, 6, 3)
-        ps = np.stack(
-            [
-                np.zeros((n, 3)),
-                np.stack([zero, zero, core.d1 * one], 1),
-                elbow,
-                p3,
-                p4,
-                out["wrist"][sel],
-            ],
-            axis=1,
-        )
-        J = np.empty((n, 6, 7))
-        J[:, :3, 0] = self._axis_base
-        J[:, 3:, 0] = 0.0
-        J[:, :3, 1:] = np.swapaxes(np.cross(zs, pe[:, None, :] - ps), 1, 2)
-        J[:, 3:, 1:] = np.swapaxes(zs, 1, 2)
-        det = np.linalg.det(J @ np.swapaxes(J, 1, 2))
-        return np.sqrt(np.maximum(det, 0.0))
+    def _manipulability(self, q_arm: np.ndarray) -> np.ndarray:
+        """Yoshikawa index of the 6 x 7 Jacobian for arm angles `(n, 6)` (closed form)."""
+        return ur_gantry_manipulability(q_arm, self._axis_base, self._manip_dh)

@@ -58,3 +58,49 @@ def manipulability(spec: CellSpec, q: np.ndarray) -> np.ndarray | float:
     det = np.linalg.det(J @ np.swapaxes(J, -1, -2))
     w = np.sqrt(np.maximum(det, 0.0))
     return float(w) if np.ndim(w) == 0 else w
+
+
+def ur_gantry_manipulability(
+    q_arm: np.ndarray, axis_base: np.ndarray, dh: tuple[float, float, float, float, float]
+) -> np.ndarray:
+    """Closed-form Yoshikawa index of `[gantry | UR arm]` for arm angles `q_arm` `(..., 6)`.
+
+    `axis_base` is the gantry direction in the UR base frame, `dh = (d1, a2, a3, d4, d5)`. Exact
+    (polynomial in sines and cosines, so no division: 0 at a singularity, never NaN) and much
+    cheaper than `det(J J^T)` on small batches. Derivation: by Cauchy-Binet, with J_a the arm's 6x6
+    block and g the gantry column, `det(J J^T) = det(J_a)^2 + sum_i det(J_a with column i := g)^2`
+    and, by Cramer, `det(J_a with column i := g) = det(J_a) x_i` where `J_a x = g`. In frame 1 with
+    the wrist centre as reference point, joints 5 and 6 have no linear part, so `x` follows from
+    the shoulder row, the 2x2 wrist block and a 3x3 planar block; `det(J_a) = X5 s5 a2 a3 s3` with
+    `X5` the wrist centre's distance from the z0-z1 plane. Multiplying through by `det(J_a)` gives
+    the numerators below.
+    """
+    d1, a2, a3, d4, d5 = dh
+    q = np.asarray(q_arm, dtype=float)
+    t1, t2, t3, t4, t5 = q[..., 0], q[..., 1], q[..., 2], q[..., 3], q[..., 4]
+    c1, s1 = np.cos(t1), np.sin(t1)
+    c2, s2 = np.cos(t2), np.sin(t2)
+    t23 = t2 + t3
+    c23, s23 = np.cos(t23), np.sin(t23)
+    t234 = t23 + t4
+    c234, s234 = np.cos(t234), np.sin(t234)
+    c5, s5 = np.cos(t5), np.sin(t5)
+    ax, ay, az = (float(v) for v in axis_base)
+    a1x = c1 * ax + s1 * ay  # gantry direction in frame 1
+    a1y = az
+    a1z = s1 * ax - c1 * ay
+    x4, y4 = d5 * s234, -d5 * c234  # planar offsets of the wrist centre from joints 4, 3, 2
+    x3, y3 = a3 * c23 + x4, a3 * s23 + y4
+    x2, y2 = a2 * c2 + x3, a2 * s2 + y3
+    detm = a2 * a3 * np.sin(t3)
+    delta = x2 * s5 * detm
+    n1 = -a1z * s5 * detm
+    n5 = c234 * n1
+    n6 = -a1z * s234 * detm
+    b0 = s5 * (x2 * a1x + d4 * a1z)
+    b1 = x2 * s5 * a1y
+    b2 = c5 * s234 * a1z
+    n2 = b0 * (x3 - x4) + y3 * (b1 - b2 * x4) - y4 * (b1 - b2 * x3)
+    n3 = -y2 * (b1 - b2 * x4) - b0 * (x2 - x4) - y4 * (x2 * b2 - b1)
+    n4 = -y2 * (x3 * b2 - b1) + y3 * (x2 * b2 - b1) + b0 * (x2 - x3)
+    return np.sqrt(delta * delta + n1 * n1 + n2 * n2 + n3 * n3 + n4 * n4 + n5 * n5 + n6 * n6)

@@ -16,7 +16,7 @@ Family index `k = 4 * shoulder + 2 * wrist + elbow` (each bit 0 for the `+` root
 an arbitrary free joint: shoulder (`p05` in the plane of z0 and z1: the two shoulder roots merge),
 wrist (`sin t5 ~ 0`: joints 4 and 6 aligned, a one-parameter family) and elbow (`sin t3 ~ 0`:
 stretched or folded); a measure below `singular_tol` removes the family. Unreachable poses give no
-solution. Angles come back in [-pi, pi); every joint's other representatives (`+/- 2 pi`) are the
+solution. Angles come back in [-pi, pi]; every joint's other representatives (`+/- 2 pi`) are the
 caller's choice (see `nearest_representatives`).
 
 Two paths with identical results: `URAnalyticIK.solve` is a scalar pure-Python (`math`) path for a
@@ -54,9 +54,9 @@ _TAU = 2.0 * math.pi
 _UR_ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
 
 
-def _wrap(x: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (x + _PI) % _TAU - _PI
+def _wrap_np(x: np.ndarray) -> np.ndarray:
+    """Angles in [-pi, pi] (faster than a floating-point modulo at small sizes)."""
+    return x - _TAU * np.rint(x * (1.0 / _TAU))
 
 
 class URAnalyticIK:
@@ -95,6 +95,10 @@ class URAnalyticIK:
         self.d4, self.d5, self.d6 = dh[3].d, dh[4].d, dh[5].d
         self._k_c3 = 1.0 / (2.0 * self.a2 * self.a3)
         self._c3_off = self.a2 * self.a2 + self.a3 * self.a3
+        self._consts = (
+            *(self.d1, self.a2, self.a3, self.d4, self.d5, self.d6),
+            *(self._c3_off, self._k_c3, self.singular_tol),
+        )
 
     # ---- scalar path ---------------------------------------------------------------------------
     def solve(self, T_base_tool0: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
@@ -103,43 +107,49 @@ class URAnalyticIK:
         `T_base_tool0` is a 4x4 (numpy array or nested sequence). An unreachable or singular pose
         gives shape `(0, 6)`. Malformed input raises `KinematicsError`.
         """
-        sols = self.solve_list(T_base_tool0)
-        if not sols:
-            return np.empty((0, 6))
-        return np.array(sols)
+        flat = self._solve_flat(T_base_tool0, None)
+        return np.fromiter(flat, float, len(flat)).reshape(-1, 6)
 
     def solve_list(
-        self, T_base_tool0: np.ndarray | Sequence[Sequence[float]], families: bool = False
-    ) -> list:
-        """As `solve`, but a list of 6-tuples (or `(family, tuple)` pairs when `families`)."""
+        self, T_base_tool0: np.ndarray | Sequence[Sequence[float]]
+    ) -> list[tuple[int, tuple[float, ...]]]:
+        """As `solve`, but `(family, (t1, ..., t6))` pairs; family as in the module docstring."""
+        fam: list[int] = []
+        flat = self._solve_flat(T_base_tool0, fam)
+        return [(f, tuple(flat[6 * i : 6 * i + 6])) for i, f in enumerate(fam)]
+
+    def _solve_flat(self, T_base_tool0, fam: list[int] | None) -> list[float]:
+        """The scalar closed form; solutions concatenated in one flat list (6 per solution)."""
         try:
             rows = T_base_tool0.tolist() if isinstance(T_base_tool0, np.ndarray) else T_base_tool0
             (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = (
-                rows[0][:4],
-                rows[1][:4],
-                rows[2][:4],
+                rows[0],
+                rows[1],
+                rows[2],
             )
+            if not math.isfinite(
+                px + py + pz + r00 + r01 + r02 + r10 + r11 + r12 + r20 + r21 + r22
+            ):
+                raise KinematicsError("T_base_tool0 contains NaN or inf")
         except (TypeError, ValueError, IndexError, AttributeError) as exc:
-            raise KinematicsError(f"T_base_tool0 must be a 4x4 transform: {exc}") from None
-        s = px + py + pz + r00 + r01 + r02 + r10 + r11 + r12 + r20 + r21 + r22
-        if not math.isfinite(s):
-            raise KinematicsError("T_base_tool0 contains NaN or inf")
-        d1, a2, a3, d4, d5, d6 = self.d1, self.a2, self.a3, self.d4, self.d5, self.d6
-        tol = self.singular_tol
-        atan2, cos, sin, sqrt = math.atan2, math.cos, math.sin, math.sqrt
-        pi, tau = _PI, _TAU
-        out: list = []
-        # 1. shoulder: wrist centre p05 . z1 = d4
+            raise KinematicsError(f"T_base_tool0 must be a finite 4x4 transform: {exc}") from None
+        d1, a2, a3, d4, d5, d6, c3_off, k_c3, tol = self._consts
+        atan2, sqrt, pi, tau = math.atan2, math.sqrt, _PI, _TAU
+        out: list[float] = []
+        # 1. shoulder: wrist centre w = p05, w . z1 = d4, z1 = (s1, -c1, 0)
         wx, wy, wz = px - d6 * r02, py - d6 * r12, pz - d6 * r22
-        disc = wx * wx + wy * wy - d4 * d4
+        rr = wx * wx + wy * wy
+        disc = rr - d4 * d4
         if disc < tol * tol:
             return out  # unreachable (wrist centre inside the d4 cylinder) or shoulder-singular
         sq = sqrt(disc)
-        psi = atan2(wy, wx)
+        inv = 1.0 / rr
+        y0 = wz - d1
         for ks in (0, 1):
-            t1 = psi + atan2(d4, -sq if ks else sq)
-            c1, s1 = cos(t1), sin(t1)
-            t1 = (t1 + pi) % tau - pi
+            r1x = -sq if ks else sq  # x1 . w: the shoulder root
+            c1 = (wx * r1x - wy * d4) * inv
+            s1 = (wy * r1x + wx * d4) * inv
+            t1 = atan2(s1, c1)
             # 2. wrist: u = R^T z1 (z1 in flange coordinates) = (s5 c6, -s5 s6, c5)
             ux = r00 * s1 - r10 * c1
             uy = r01 * s1 - r11 * c1
@@ -149,24 +159,25 @@ class URAnalyticIK:
                 continue  # wrist singular: joints 4 and 6 aligned
             t5 = atan2(s5, c5)
             t6 = atan2(-uy, ux)
-            c6, s6 = cos(t6), sin(t6)
-            # the other wrist root flips s5, c6, s6: p04 = p05 +/- d5 a, x4 = +/-(c5 b - s5 z6)
-            ax, ay, az = s6 * r00 + c6 * r01, s6 * r10 + c6 * r11, s6 * r20 + c6 * r21
-            bx = c5 * (c6 * r00 - s6 * r01) - s5 * r02
-            by = c5 * (c6 * r10 - s6 * r11) - s5 * r12
-            bz = c5 * (c6 * r20 - s6 * r21) - s5 * r22
-            t234 = atan2(bz, c1 * bx + s1 * by)
+            c6, s6 = ux / s5, -uy / s5
+            # x1 . (columns of R); p04 = w + d5 (s6 x6 + c6 y6); x4 = c5 (c6 x6 - s6 y6) - s5 z6
+            e0 = c1 * r00 + s1 * r10
+            e1 = c1 * r01 + s1 * r11
+            e2 = c1 * r02 + s1 * r12
+            xd = s6 * e0 + c6 * e1
+            az = s6 * r20 + c6 * r21
+            t234 = atan2(c5 * (c6 * r20 - s6 * r21) - s5 * r22, c5 * (c6 * e0 - s6 * e1) - s5 * e2)
             for kw in (0, 1):
-                if kw:
-                    t5, t6 = -t5, (t6 - pi if t6 >= 0.0 else t6 + pi)
+                if kw:  # the other wrist root flips s5, c6, s6 (and x4)
+                    t5, dd = -t5, -d5
+                    t6 = t6 - pi if t6 >= 0.0 else t6 + pi
                     t234 = t234 - pi if t234 >= 0.0 else t234 + pi
-                    dd = -d5
                 else:
                     dd = d5
                 # 3. planar 3R (joints 2-4) in frame 1
-                X = c1 * (wx + dd * ax) + s1 * (wy + dd * ay)
-                Y = wz + dd * az - d1
-                c3 = (X * X + Y * Y - self._c3_off) * self._k_c3
+                X = r1x + dd * xd
+                Y = y0 + dd * az
+                c3 = (X * X + Y * Y - c3_off) * k_c3
                 s3sq = 1.0 - c3 * c3
                 if s3sq < tol * tol:
                     continue  # out of reach, or elbow singular (stretched / folded)
@@ -174,15 +185,24 @@ class URAnalyticIK:
                 phi = atan2(Y, X)
                 beta = atan2(a3 * s3, a2 + a3 * c3)
                 t3 = atan2(s3, c3)
-                kf = 4 * ks + 2 * kw
-                for ke in (0, 1):
-                    if ke:
-                        t3, t2 = -t3, phi + beta
-                    else:
-                        t2 = phi - beta
-                    t4 = (t234 - t2 - t3 + pi) % tau - pi
-                    sol = (t1, (t2 + pi) % tau - pi, t3, t4, t5, t6)
-                    out.append((kf + ke, sol) if families else sol)
+                t2a = (phi - beta + pi) % tau - pi
+                t2b = (phi + beta + pi) % tau - pi
+                out += (
+                    t1,
+                    t2a,
+                    t3,
+                    (t234 - t2a - t3 + pi) % tau - pi,
+                    t5,
+                    t6,
+                    t1,
+                    t2b,
+                    -t3,
+                    (t234 - t2b + t3 + pi) % tau - pi,
+                    t5,
+                    t6,
+                )
+                if fam is not None:
+                    fam += (4 * ks + 2 * kw, 4 * ks + 2 * kw + 1)
         return out
 
     # ---- batched path --------------------------------------------------------------------------
@@ -204,74 +224,83 @@ class URAnalyticIK:
 
     def solve_components(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Core of `solve_batch`: rotations `R` `(N, 3, 3)` or one `(3, 3)` shared by all, flange
-        positions `p` `(N, 3)` [m]. Returns `q (N, 8, 6)`, `valid (N, 8)`."""
+        positions `p` `(N, 3)` [m]. Returns `q (N, 8, 6)`, `valid (N, 8)`.
+
+        Shapes run (N, 2) for the shoulder, (N, 2, 2) for the wrist and (N, 2, 2, 2) for the elbow;
+        the second root of each pair is derived from the first (t5 -> -t5, t6 -> t6 + pi,
+        t3 -> -t3, ...) instead of being recomputed.
+        """
         d1, a2, a3, d4, d5, d6 = self.d1, self.a2, self.a3, self.d4, self.d5, self.d6
         tol = self.singular_tol
         p = np.asarray(p, dtype=float)
         R = np.asarray(R, dtype=float)
         n = p.shape[0]
-        if R.ndim == 2:  # shared rotation: scalars broadcast
+        if R.ndim == 2:  # shared rotation: Python floats broadcast for free
             (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-            rs = lambda v: v  # noqa: E731
         else:
-            Rt = R.reshape(n, 9).T
-            r00, r01, r02, r10, r11, r12, r20, r21, r22 = (Rt[i] for i in range(9))
-            rs = lambda v: v[:, None]  # noqa: E731
-        px, py, pz = p[:, 0], p[:, 1], p[:, 2]
-        # 1. shoulder (n, 2)
-        wx, wy, wz = px - d6 * r02, py - d6 * r12, pz - d6 * r22
+            Rt = R.reshape(n, 9).T[:, :, None]  # (9, N, 1): broadcasts against (N, 2)
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = Rt
+        px, py, pz = p[:, 0:1], p[:, 1:2], p[:, 2:3]  # (N, 1)
+        sgn = _SIGN
+        # 1. shoulder (N, 2)
+        wx = px - d6 * r02
+        wy = py - d6 * r12
+        wz = pz - d6 * r22
         disc = wx * wx + wy * wy - d4 * d4
-        ok_s = disc >= tol * tol
+        ok_s = disc >= tol * tol  # (N, 1)
         sq = np.sqrt(np.maximum(disc, 0.0))
-        psi = np.arctan2(wy, wx)
-        t1 = psi[:, None] + np.arctan2(d4, np.stack([sq, -sq], axis=1))
+        t1 = np.arctan2(wy, wx) + np.arctan2(d4, sq * sgn)
         c1, s1 = np.cos(t1), np.sin(t1)
-        # 2. wrist (n, 2) -> (n, 2, 2)
-        ux = rs(r00) * s1 - rs(r10) * c1
-        uy = rs(r01) * s1 - rs(r11) * c1
-        c5 = rs(r02) * s1 - rs(r12) * c1
-        s5a = np.hypot(ux, uy)
-        ok_w = s5a >= tol
-        s5 = np.stack([s5a, -s5a], axis=2)
-        c5 = c5[:, :, None]
+        # 2. wrist: u = R^T z1 = (s5 c6, -s5 s6, c5); first root s5 > 0
+        ux = r00 * s1 - r10 * c1
+        uy = r01 * s1 - r11 * c1
+        c5 = r02 * s1 - r12 * c1
+        s5 = np.sqrt(ux * ux + uy * uy)
+        ok_w = s5 >= tol  # (N, 2)
         t5 = np.arctan2(s5, c5)
-        t6p = np.arctan2(-uy, ux)
-        t6 = np.stack([t6p, np.where(t6p < 0.0, t6p + _PI, t6p - _PI)], axis=2)
+        t6 = np.arctan2(-uy, ux)
         c6, s6 = np.cos(t6), np.sin(t6)
-        r3 = (lambda v: v) if R.ndim == 2 else (lambda v: v[:, None, None])
-        p4x = wx[:, None, None] + d5 * (s6 * r3(r00) + c6 * r3(r01))
-        p4y = wy[:, None, None] + d5 * (s6 * r3(r10) + c6 * r3(r11))
-        p4z = wz[:, None, None] + d5 * (s6 * r3(r20) + c6 * r3(r21))
-        x4x = c5 * (c6 * r3(r00) - s6 * r3(r01)) - s5 * r3(r02)
-        x4y = c5 * (c6 * r3(r10) - s6 * r3(r11)) - s5 * r3(r12)
-        x4z = c5 * (c6 * r3(r20) - s6 * r3(r21)) - s5 * r3(r22)
-        c1e, s1e = c1[:, :, None], s1[:, :, None]
-        t234 = np.arctan2(x4z, c1e * x4x + s1e * x4y)
-        X = c1e * p4x + s1e * p4y
-        Y = p4z - d1
+        # second wrist root flips s5, c6, s6: p04 = p05 +/- d5 a, x4 = +/-(c5 b - s5 z6)
+        ax = s6 * r00 + c6 * r01
+        ay = s6 * r10 + c6 * r11
+        az = s6 * r20 + c6 * r21
+        bx = c5 * (c6 * r00 - s6 * r01) - s5 * r02
+        by = c5 * (c6 * r10 - s6 * r11) - s5 * r12
+        bz = c5 * (c6 * r20 - s6 * r21) - s5 * r22
+        t234 = np.arctan2(bz, c1 * bx + s1 * by)
+        X0 = c1 * wx + s1 * wy
+        Xd = c1 * ax + s1 * ay
+        dd = d5 * sgn  # (2,)
+        X = X0[..., None] + Xd[..., None] * dd  # (N, 2, 2)
+        Y = (wz - d1)[..., None] + az[..., None] * dd
+        # 3. elbow (N, 2, 2) -> (N, 2, 2, 2)
         c3 = (X * X + Y * Y - self._c3_off) * self._k_c3
         s3sq = 1.0 - c3 * c3
         ok_e = s3sq >= tol * tol
-        s3a = np.sqrt(np.maximum(s3sq, 0.0))
+        s3 = np.sqrt(np.maximum(s3sq, 0.0))
+        c3 = np.clip(c3, -1.0, 1.0)
         phi = np.arctan2(Y, X)
-        # 3. elbow (n, 2, 2) -> (n, 2, 2, 2)
-        s3 = np.stack([s3a, -s3a], axis=3)
-        c3e = np.clip(c3, -1.0, 1.0)[..., None]
-        t3 = np.arctan2(s3, c3e)
-        t2 = phi[..., None] - np.arctan2(a3 * s3, a2 + a3 * c3e)
-        t4 = t234[..., None] - t2 - t3
+        beta = np.arctan2(a3 * s3, a2 + a3 * c3)
+        t3 = np.arctan2(s3, c3)
         shape = (n, 2, 2, 2)
         q = np.empty((*shape, 6))
-        q[..., 0] = t1[:, :, None, None]
-        q[..., 1] = t2
-        q[..., 2] = t3
-        q[..., 3] = t4
-        q[..., 4] = t5[..., None]
-        q[..., 5] = t6[..., None]
-        q[..., [0, 1, 3]] = (q[..., [0, 1, 3]] + _PI) % _TAU - _PI
-        valid = ok_s[:, None, None, None] & ok_w[:, :, None, None] & ok_e[..., None]
+        q[..., 0] = _wrap_np(t1)[:, :, None, None]
+        t2 = phi[..., None] - beta[..., None] * sgn
+        q[..., 1] = _wrap_np(t2)
+        q[..., 2] = t3[..., None] * sgn
+        t234w = t234[..., None] + _WRIST_SHIFT  # (N, 2, 2): second wrist root + pi
+        q[..., 3] = _wrap_np(t234w[..., None] - t2 - q[..., 2])
+        t5w = t5[..., None] * sgn
+        q[..., 4] = t5w[..., None]
+        t6w = t6[..., None] + _WRIST_SHIFT
+        q[..., 5] = _wrap_np(t6w)[..., None]
+        valid = ok_s[:, :, None, None] & ok_w[:, :, None, None] & ok_e[..., None]
         valid = np.broadcast_to(valid, shape)
         return q.reshape(n, N_FAMILIES, 6), valid.reshape(n, N_FAMILIES)
+
+
+_SIGN = np.array([1.0, -1.0])
+_WRIST_SHIFT = np.array([0.0, math.pi])
 
 
 _CACHE: list[URAnalyticIK] = []
