@@ -1,0 +1,180 @@
+"""Labelled training / test sets in the YOLO layout, rendered from seeded random pack scenes.
+
+`write_dataset(out_dir, scenes=..., views=..., seed=...)` renders `scenes x views` colour frames at
+the camera's full resolution (640x480) with tight, occlusion-aware boxes, and writes
+
+    out_dir/images/{train,val,test}/*.png   out_dir/labels/{train,val,test}/*.txt   out_dir/data.yaml
+
+Training images are tiles (the four 320x240 quadrants of each frame, so the ~1 cm fasteners keep
+their native pixel size at a small training resolution); val and test images are whole frames.
+Test frames come from scenes whose seeds never appear in training. Test sets also get
+`test_truth.json` (boxes and labels per frame) for the evaluator.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rapid.perception.labels import PART_LABELS
+
+__all__ = ["DatasetSummary", "write_dataset", "tile_boxes", "render_test_frames"]
+
+
+@dataclass(frozen=True)
+class DatasetSummary:
+    out_dir: Path
+    n_train_images: int
+    n_val_images: int
+    n_test_images: int
+    n_boxes: dict[str, int]
+    seed: int
+
+
+def tile_boxes(
+    boxes_xyxy: np.ndarray, x0: int, y0: int, w: int, h: int, min_keep: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes clipped to the tile (x0, y0, w, h), in tile pixels, and the kept-index array."""
+    if len(boxes_xyxy) == 0:
+        return np.zeros((0, 4)), np.zeros(0, dtype=np.int64)
+    b = boxes_xyxy.astype(np.float64) - np.array([x0, y0, x0, y0])
+    c = b.copy()
+    c[:, [0, 2]] = np.clip(c[:, [0, 2]], 0, w)
+    c[:, [1, 3]] = np.clip(c[:, [1, 3]], 0, h)
+    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    carea = np.clip(c[:, 2] - c[:, 0], 0, None) * np.clip(c[:, 3] - c[:, 1], 0, None)
+    keep = np.nonzero(carea >= min_keep * np.maximum(area, 1e-9))[0]
+    return c[keep], keep
+
+
+def _yolo_lines(boxes: np.ndarray, labels: list[str], w: int, h: int) -> str:
+    lines = []
+    for (x1, y1, x2, y2), lab in zip(boxes, labels, strict=True):
+        cls = PART_LABELS.index(lab)
+        lines.append(
+            f"{cls} {(x1 + x2) / 2 / w:.6f} {(y1 + y2) / 2 / h:.6f} {(x2 - x1) / w:.6f} {(y2 - y1) / h:.6f}"
+        )
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def _save_png(path: Path, colour: np.ndarray) -> None:
+    from PIL import Image
+
+    Image.fromarray(colour).save(path, compress_level=1)
+
+
+def render_test_frames(
+    scenes: int, views: int, seed: int, progress: Callable[[int, int], None] | None = None
+):
+    """Yield (`SynthFrame`, scene_seed) for held-out scenes (seeds disjoint from training)."""
+    from rapid.perception.synth_scene import SynthScene, random_camera_pose
+
+    done = 0
+    for s in range(scenes):
+        scene_seed = 1_000_003 + seed * 7919 + s  # the test seed space; training uses < 1e6
+        rng = np.random.default_rng(scene_seed)
+        with SynthScene(scene_seed) as scene:
+            for _ in range(views):
+                frame = scene.render(random_camera_pose(rng, scene.extent_m))
+                done += 1
+                if progress:
+                    progress(done, scenes * views)
+                yield frame, scene_seed
+
+
+def write_dataset(
+    out_dir: str | Path,
+    scenes: int = 60,
+    views: int = 6,
+    seed: int = 0,
+    val_frames: int = 24,
+    test_scenes: int = 0,
+    test_views: int = 6,
+    empty_tile_keep: float = 0.25,
+    progress: Callable[[int, int], None] | None = None,
+) -> DatasetSummary:
+    """Render and write a YOLO dataset; see the module docstring for the layout."""
+    from rapid.perception.synth_scene import SynthScene, random_camera_pose
+
+    out = Path(out_dir)
+    for split in ("train", "val", "test"):
+        (out / "images" / split).mkdir(parents=True, exist_ok=True)
+        (out / "labels" / split).mkdir(parents=True, exist_ok=True)
+    rng_tiles = np.random.default_rng(seed + 17)
+    n_boxes = dict.fromkeys(PART_LABELS, 0)
+    n_train = n_val = n_test = 0
+    total = scenes * views + test_scenes * test_views
+    done = 0
+    val_every = max(1, math.ceil(scenes * views / max(val_frames, 1)))
+    for s in range(scenes):
+        scene_seed = seed * 100_003 + s
+        rng = np.random.default_rng(scene_seed + 555)
+        with SynthScene(scene_seed) as scene:
+            for v in range(views):
+                frame = scene.render(random_camera_pose(rng, scene.extent_m))
+                H, W = frame.colour.shape[:2]
+                name = f"s{scene_seed:07d}_v{v:02d}"
+                k = s * views + v
+                if val_frames and k % val_every == val_every - 1 and n_val < val_frames:
+                    _save_png(out / "images" / "val" / f"{name}.png", frame.colour)
+                    (out / "labels" / "val" / f"{name}.txt").write_text(
+                        _yolo_lines(frame.boxes_xyxy, frame.labels, W, H)
+                    )
+                    n_val += 1
+                else:
+                    tw, th = W // 2, H // 2
+                    for ty in range(2):
+                        for tx in range(2):
+                            b, keep = tile_boxes(frame.boxes_xyxy, tx * tw, ty * th, tw, th)
+                            if len(keep) == 0 and rng_tiles.random() > empty_tile_keep:
+                                continue
+                            labs = [frame.labels[i] for i in keep]
+                            tile = frame.colour[ty * th : (ty + 1) * th, tx * tw : (tx + 1) * tw]
+                            tname = f"{name}_t{ty}{tx}"
+                            _save_png(out / "images" / "train" / f"{tname}.png", tile)
+                            (out / "labels" / "train" / f"{tname}.txt").write_text(
+                                _yolo_lines(b, labs, tw, th)
+                            )
+                            for lab in labs:
+                                n_boxes[lab] += 1
+                            n_train += 1
+                done += 1
+                if progress:
+                    progress(done, total)
+    truth = []
+    if test_scenes:
+
+        def _p(d: int, _t: int) -> None:
+            if progress:
+                progress(scenes * views + d, total)
+
+        for i, (frame, _scene_seed) in enumerate(
+            render_test_frames(test_scenes, test_views, seed, _p)
+        ):
+            name = f"test_{i:05d}"
+            H, W = frame.colour.shape[:2]
+            _save_png(out / "images" / "test" / f"{name}.png", frame.colour)
+            (out / "labels" / "test" / f"{name}.txt").write_text(
+                _yolo_lines(frame.boxes_xyxy, frame.labels, W, H)
+            )
+            truth.append(
+                {
+                    "image": f"images/test/{name}.png",
+                    "boxes": frame.boxes_xyxy.tolist(),
+                    "labels": frame.labels,
+                }
+            )
+            n_test += 1
+        (out / "test_truth.json").write_text(json.dumps(truth))
+    names = "\n".join(f"  {i}: {lab}" for i, lab in enumerate(PART_LABELS))
+    (out / "data.yaml").write_text(
+        f"path: {out.resolve()}\ntrain: images/train\nval: images/val\n"
+        + ("test: images/test\n" if test_scenes else "")
+        + f"names:\n{names}\n"
+    )
+    return DatasetSummary(out, n_train, n_val, n_test, n_boxes, seed)
