@@ -332,8 +332,13 @@ class CellSpec(_Spec):
         return self.safety.accel_scale * np.array([self.gantry.max_accel_m_s2, *self.arm.max_accel])
 
     def q_home(self) -> np.ndarray:
-        """A safe home: gantry mid-travel, socket pointing down ~0.26 m above the pack's centre."""
-        return np.array([self.gantry.travel_m / 2, 2.0, -0.438, -2.511, 2.95, -2.712, 1.571])
+        """A safe home: gantry mid-travel, socket pointing straight down 0.15 m above the centre of
+        the pack's cover (TCP at (1.05, 0, 1.01) m in `world`, tcp x along world x), elbow above
+        the wrist; it passes the IK's filters (wrist-plate clearance 0.72 m, plate-elbow-wrist
+        triangle 0.13 m^2). Closed-form family 7 of `rapid.kinematics.ur_ik`."""
+        return np.array(
+            [self.gantry.travel_m / 2, 2.0003, -0.5331, -2.2132, 2.7463, -2.7121, 1.5708]
+        )
 
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray | bool:
         q = np.asarray(q, dtype=float)

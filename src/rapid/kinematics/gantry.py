@@ -431,6 +431,70 @@ class GantryIK:
             gantry_candidates_m=np.where(dup, np.nan, g),
         )
 
+    def evaluate(self, q: np.ndarray, q_current: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Filters and cost terms of arbitrary configuration(s) `q` `(..., 7)`, from the full FK.
+
+        Independent of the enumeration's own geometry (it works on `forward_kinematics` frames in
+        `world`), so it also checks an iterative solver's answer by the same rules. Returns arrays
+        `within_limits`, `clearance_m`, `triangle_area_m2`, `below_plate`, `valid` (all filters),
+        `manipulability` and, with `q_current`, `joint_distance` and `cost`.
+        """
+        from rapid.kinematics.fk import check_q, forward_kinematics
+
+        q = check_q(q)
+        f = forward_kinematics(self.spec, q)
+        plate = f["gantry"][..., :3, 3]
+        up = f["gantry"][..., :3, 2]
+        u = f["link2"][..., :3, 3] - plate  # elbow (joint 3's axis point)
+        v = f["link5"][..., :3, 3] - plate  # wrist centre (joints 5 and 6 intersect)
+        area = 0.5 * np.linalg.norm(np.cross(u, v), axis=-1)
+        if self.filters.clearance == "euclidean":
+            d_ee = np.linalg.norm(v, axis=-1)
+        else:
+            d_ee = -np.sum(v * up, axis=-1)
+        below = (np.sum(u * up, axis=-1) < 0) & (np.sum(v * up, axis=-1) < 0)
+        lim = np.all((q >= self.q_lower) & (q <= self.q_upper), axis=-1)
+        # singularity measures of the closed form: shoulder, wrist, elbow
+        arm = q[..., 1:]
+        t234 = arm[..., 1] + arm[..., 2] + arm[..., 3]
+        c = self.core
+        x5 = (
+            c.a2 * np.cos(arm[..., 1])
+            + c.a3 * np.cos(arm[..., 1] + arm[..., 2])
+            + c.d5 * np.sin(t234)
+        )
+        tol = self.filters.singular_tol
+        regular = (
+            (np.abs(x5) >= tol)
+            & (np.abs(np.sin(arm[..., 4])) >= tol)
+            & (np.abs(np.sin(arm[..., 2])) >= tol)
+        )
+        valid = lim & regular & (d_ee >= self.min_clearance_m)
+        valid &= area >= self.filters.min_triangle_area_m2
+        if self.filters.triangle_below_plate:
+            valid &= below
+        out = {
+            "within_limits": lim,
+            "regular": regular,
+            "clearance_m": d_ee,
+            "triangle_area_m2": area,
+            "below_plate": below,
+            "valid": valid,
+            "manipulability": self._manipulability(arm),
+        }
+        if q_current is not None:
+            dq = q - np.asarray(q_current, dtype=float)
+            dj = np.sqrt(np.sum(self._w * dq * dq, axis=-1))
+            W = self.weights
+            with np.errstate(divide="ignore"):
+                out["joint_distance"] = dj
+                out["cost"] = W.joint * dj + W.proximity / d_ee + W.area / area
+        return out
+
+    def is_valid(self, q: np.ndarray) -> bool:
+        """Whether one configuration `(7,)` passes every filter (see `evaluate`)."""
+        return bool(self.evaluate(np.asarray(q, dtype=float).reshape(7))["valid"])
+
     # ---- internals -----------------------------------------------------------------------------
     def _check_q(self, q: np.ndarray, n: int) -> np.ndarray:
         q = np.asarray(q, dtype=float)

@@ -1,0 +1,254 @@
+"""The iterative baseline: a KDL-equivalent Newton-Raphson IK over the same 7-DoF chain.
+
+Same algorithm and defaults as Orocos KDL's `ChainIkSolverPos_NR_JL` with `ChainIkSolverVel_pinv`
+(the solver behind MoveIt's KDL plugin), in Python so that it runs without KDL:
+
+    q = q_init
+    repeat at most maxiter (100) times:
+        f = FK(q);  dx = diff(f, goal)        # twist [dp; rotvec(R_goal R^T)] in the base frame
+        if |dx_i| < eps (1e-6) for all six components: converged
+        dq = pinv_svd(J(q), eps_svd = 1e-5) dx    # singular values below 1e-5 dropped
+        q = clamp(q + dq, q_min, q_max)           # joint limits (the "_JL")
+
+`J` is the geometric Jacobian at the TCP in `world` (KDL's `ChainJntToJacSolver` with the reference
+point at the tip, expressed in the base). With restarts (`solve_restarts`) the first seed is the
+current configuration and the others are uniform within the joint limits, as MoveIt does; it stops
+at the first converged solution that also passes `accept` (the same validity filters as the
+analytical solver), else it reports failure.
+
+The loop works on Python floats (FK, Jacobian, twist) and calls numpy only for the 6 x 7 SVD: numpy
+call overhead would dominate at this size, and the benchmark's 1000 poses x 50 seeds must run in
+minutes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from rapid.cell.spec import CellSpec
+from rapid.errors import KinematicsError
+
+__all__ = ["KdlNrJlSolver", "KdlResult", "KDL_EPS", "KDL_MAXITER", "KDL_PINV_EPS"]
+
+KDL_EPS = 1e-6
+"""`ChainIkSolverPos_NR_JL` default tolerance on every twist component [m, rad]."""
+KDL_MAXITER = 100
+"""`ChainIkSolverPos_NR_JL` default iteration cap."""
+KDL_PINV_EPS = 1e-5
+"""`ChainIkSolverVel_pinv` default singular-value threshold."""
+
+
+@dataclass(frozen=True)
+class KdlResult:
+    """Outcome of one (possibly restarted) NR_JL solve.
+
+    Attributes:
+        q: `(7,)` final configuration of the accepted attempt, else of the last attempt.
+        success: converged and accepted.
+        converged: some attempt converged (accepted or not).
+        iterations: NR iterations over all attempts.
+        attempts: seeds tried.
+        time_s: wall time [s].
+    """
+
+    q: np.ndarray
+    success: bool
+    converged: bool
+    iterations: int
+    attempts: int
+    time_s: float
+
+
+def _rotvec(R: list[list[float]]) -> tuple[float, float, float]:
+    """Rotation vector (axis * angle) of a 3x3 rotation, as KDL's `Rotation::GetRot`."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    ca = 0.5 * (r00 + r11 + r22 - 1.0)
+    ax, ay, az = r21 - r12, r02 - r20, r10 - r01
+    s2 = math.sqrt(ax * ax + ay * ay + az * az)  # = 2 sin(angle)
+    if ca > 1.0:
+        ca = 1.0
+    elif ca < -1.0:
+        ca = -1.0
+    angle = math.atan2(0.5 * s2, ca)
+    if s2 > 1e-12:
+        k = angle / s2
+        return ax * k, ay * k, az * k
+    if ca > 0.0:  # identity
+        return 0.0, 0.0, 0.0
+    # angle ~ pi: axis from the diagonal
+    x = math.sqrt(max((r00 + 1.0) * 0.5, 0.0))
+    y = math.sqrt(max((r11 + 1.0) * 0.5, 0.0))
+    z = math.sqrt(max((r22 + 1.0) * 0.5, 0.0))
+    if x >= y and x >= z:
+        y = math.copysign(y, r01)
+        z = math.copysign(z, r02)
+    elif y >= z:
+        x = math.copysign(x, r01)
+        z = math.copysign(z, r12)
+    else:
+        x = math.copysign(x, r02)
+        y = math.copysign(y, r12)
+    return x * math.pi, y * math.pi, z * math.pi
+
+
+class KdlNrJlSolver:
+    """KDL-equivalent NR_JL position IK on the cell's 7-DoF chain (see the module docstring).
+
+    Args:
+        spec: the cell.
+        eps: convergence tolerance per twist component (KDL default 1e-6).
+        maxiter: iteration cap per attempt (KDL default 100).
+        pinv_eps: singular-value cut-off of the velocity solver (KDL default 1e-5).
+    """
+
+    def __init__(
+        self,
+        spec: CellSpec,
+        eps: float = KDL_EPS,
+        maxiter: int = KDL_MAXITER,
+        pinv_eps: float = KDL_PINV_EPS,
+    ):
+        if not eps > 0 or maxiter < 1 or not pinv_eps > 0:
+            raise KinematicsError(
+                f"need eps > 0, maxiter >= 1, pinv_eps > 0; got {eps}, {maxiter}, {pinv_eps}"
+            )
+        self.spec = spec
+        self.eps, self.maxiter, self.pinv_eps = float(eps), int(maxiter), float(pinv_eps)
+        self.q_min = spec.q_lower.tolist()
+        self.q_max = spec.q_upper.tolist()
+        T_wb0 = spec.T_world_gantry(0.0) @ spec.T_gantry_urbase()
+        self._Twb0 = T_wb0[:3].tolist()
+        axis = spec.gantry.origin.matrix()[:3, :3] @ spec.gantry.axis.array()
+        self._axis = axis.tolist()
+        self._dh = [
+            (row.d, row.a, math.cos(row.alpha), math.sin(row.alpha)) for row in spec.arm.dh
+        ]
+        self._Ttcp = spec.T_tool0_tcp()[:3].tolist()
+
+    def _fk_jac(self, q: list[float]) -> tuple[list[list[float]], list[float], list[list[float]]]:
+        """R_world_tcp, p_world_tcp and the 6 x 7 Jacobian (rows of 7) at the TCP, in world."""
+        (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23) = self._Twb0
+        ax, ay, az = self._axis
+        q0 = q[0]
+        a03 += q0 * ax
+        a13 += q0 * ay
+        a23 += q0 * az
+        zs = []
+        ps = []
+        for i in range(6):
+            d, a, ca, sa = self._dh[i]
+            zs.append((a02, a12, a22))
+            ps.append((a03, a13, a23))
+            ct, st = math.cos(q[i + 1]), math.sin(q[i + 1])
+            # T = A @ [[ct, -st ca, st sa, a ct], [st, ct ca, -ct sa, a st], [0, sa, ca, d]]
+            b00, b01, b02 = a00 * ct + a01 * st, -a00 * st * ca + a01 * ct * ca + a02 * sa, (
+                a00 * st * sa - a01 * ct * sa + a02 * ca
+            )
+            b10, b11, b12 = a10 * ct + a11 * st, -a10 * st * ca + a11 * ct * ca + a12 * sa, (
+                a10 * st * sa - a11 * ct * sa + a12 * ca
+            )
+            b20, b21, b22 = a20 * ct + a21 * st, -a20 * st * ca + a21 * ct * ca + a22 * sa, (
+                a20 * st * sa - a21 * ct * sa + a22 * ca
+            )
+            a03 += a * b00 + d * a02
+            a13 += a * b10 + d * a12
+            a23 += a * b20 + d * a22
+            a00, a01, a02, a10, a11, a12, a20, a21, a22 = b00, b01, b02, b10, b11, b12, b20, b21, b22
+        # tool0 -> tcp
+        (t00, t01, t02, t03), (t10, t11, t12, t13), (t20, t21, t22, t23) = self._Ttcp
+        R = [
+            [a00 * t00 + a01 * t10 + a02 * t20, a00 * t01 + a01 * t11 + a02 * t21, a00 * t02 + a01 * t12 + a02 * t22],
+            [a10 * t00 + a11 * t10 + a12 * t20, a10 * t01 + a11 * t11 + a12 * t21, a10 * t02 + a11 * t12 + a12 * t22],
+            [a20 * t00 + a21 * t10 + a22 * t20, a20 * t01 + a21 * t11 + a22 * t21, a20 * t02 + a21 * t12 + a22 * t22],
+        ]  # fmt: skip
+        px = a00 * t03 + a01 * t13 + a02 * t23 + a03
+        py = a10 * t03 + a11 * t13 + a12 * t23 + a13
+        pz = a20 * t03 + a21 * t13 + a22 * t23 + a23
+        J = [[ax], [ay], [az], [0.0], [0.0], [0.0]]
+        for (zx, zy, zz), (ox, oy, oz) in zip(zs, ps, strict=True):
+            rx, ry, rz = px - ox, py - oy, pz - oz
+            J[0].append(zy * rz - zz * ry)
+            J[1].append(zz * rx - zx * rz)
+            J[2].append(zx * ry - zy * rx)
+            J[3].append(zx)
+            J[4].append(zy)
+            J[5].append(zz)
+        return R, [px, py, pz], J
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """`T_world_tcp` of this solver's own FK (tests check it against `forward_kinematics`)."""
+        R, p, _ = self._fk_jac(list(map(float, q)))
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = p
+        return T
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """The 6 x 7 Jacobian at the TCP in world used by the iteration."""
+        return np.array(self._fk_jac(list(map(float, q)))[2])
+
+    def solve(self, T_world_tcp: np.ndarray, q_init: np.ndarray) -> tuple[np.ndarray, bool, int]:
+        """One NR_JL attempt from `q_init`: `(q, converged, iterations)`."""
+        G = np.asarray(T_world_tcp, dtype=float)
+        Rg = G[:3, :3].tolist()
+        gx, gy, gz = G[:3, 3].tolist()
+        q = [float(v) for v in q_init]
+        qmin, qmax, eps = self.q_min, self.q_max, self.eps
+        svd, pinv_eps = np.linalg.svd, self.pinv_eps
+        for it in range(self.maxiter):
+            R, (px, py, pz), J = self._fk_jac(q)
+            # KDL diff(f, goal): rotation part = rotvec(R_goal R^T) in the base frame
+            E = [
+                [
+                    Rg[i][0] * R[j][0] + Rg[i][1] * R[j][1] + Rg[i][2] * R[j][2]
+                    for j in range(3)
+                ]
+                for i in range(3)
+            ]
+            wx, wy, wz = _rotvec(E)
+            dx = (gx - px, gy - py, gz - pz, wx, wy, wz)
+            if max(abs(dx[0]), abs(dx[1]), abs(dx[2]), abs(wx), abs(wy), abs(wz)) < eps:
+                return np.array(q), True, it
+            U, S, Vt = svd(np.array(J), full_matrices=False)
+            Sinv = np.where(S < pinv_eps, 0.0, 1.0 / np.where(S < pinv_eps, 1.0, S))
+            dq = (Vt.T * Sinv) @ (U.T @ np.array(dx))
+            for j, v in enumerate(dq.tolist()):
+                x = q[j] + v
+                q[j] = qmin[j] if x < qmin[j] else (qmax[j] if x > qmax[j] else x)
+        return np.array(q), False, self.maxiter
+
+    def solve_restarts(
+        self,
+        T_world_tcp: np.ndarray,
+        q_current: np.ndarray,
+        seeds: int = 1,
+        rng: np.random.Generator | None = None,
+        accept: Callable[[np.ndarray], bool] | None = None,
+    ) -> KdlResult:
+        """Up to `seeds` attempts: `q_current` first, then uniform random seeds within limits.
+
+        Stops at the first converged solution that `accept` (default: any) passes.
+        """
+        if seeds < 1:
+            raise KinematicsError(f"seeds must be >= 1, got {seeds}")
+        if seeds > 1 and rng is None:
+            raise KinematicsError("random restarts need an rng (np.random.default_rng(seed))")
+        t0 = time.perf_counter()
+        lo, hi = self.spec.q_lower, self.spec.q_upper
+        total = 0
+        converged_any = False
+        q = np.asarray(q_current, dtype=float)
+        for k in range(seeds):
+            seed = np.asarray(q_current, dtype=float) if k == 0 else rng.uniform(lo, hi)
+            q, conv, it = self.solve(T_world_tcp, seed)
+            total += it
+            if conv:
+                converged_any = True
+                if accept is None or accept(q):
+                    return KdlResult(q, True, True, total, k + 1, time.perf_counter() - t0)
+        return KdlResult(q, False, converged_any, total, seeds, time.perf_counter() - t0)
