@@ -10,7 +10,8 @@ the depot (the `rapid.sequencing` default) unless `closed`.
 Cost: `"euclidean"` (TCP distance [m], the paper's) or `"joint"` (the paper's weighted joint distance
 `d_J` between the IK's configurations, seen from home; see `rapid.sequencing.joint`). Every row
 gives `tour_cost` in the cost's units and `tour_m`, the TCP path length [m] of the same route; the
-two are equal for the Euclidean cost. Gaps are on `tour_cost`.
+two are equal for the Euclidean cost. Gaps are on `tour_cost`. With a non-Euclidean cost, the row
+`lkh_euclidean` is the order LKH gives by TCP distance, judged by that cost.
 
 Every solver runs `repeats` times (LKH with seeds `seed + 1 .. seed + repeats`); rows report the
 median tour and the median solve time. The best tour known is the shortest of every tour seen plus
@@ -179,6 +180,14 @@ def run_tsp_bench(
             )
         )
     rows.append(measure("nearest", [lambda: nearest_neighbour(W)] * repeats, time_limit_s=None))
+    if cost != "euclidean":  # the order the Euclidean default gives, judged by this cost
+        rows.append(
+            measure(
+                "lkh_euclidean",
+                [(lambda s=s: solve_lkh(E, closed, seed=s)) for s in lkh_seeds],
+                time_limit_s=None,
+            )
+        )
 
     long_ortools = measure(
         "best_known", [lambda: solve_ortools(W, closed, time_limit_s=best_s)], time_limit_s=best_s

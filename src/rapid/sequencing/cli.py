@@ -93,10 +93,10 @@ def _bench_tsp(args: argparse.Namespace) -> int:
     )
     table = Table()
     joint = args.cost == "joint"
-    cols = ["solver", "limit s", *(["tour d_J"] if joint else []), "tour m", "gap to best"]
-    for col in [*cols, "worst gap", "median solve s", ""]:
+    cols = ["solver", "limit s", *(["tour d_J"] if joint else []), "tour m", "gap"]
+    for col in [*cols, "worst gap", "solve s", "default"]:
         table.add_column(
-            col, justify="left" if col in ("solver", "") else "right", no_wrap=col == "solver"
+            col, justify="left" if col in ("solver", "default") else "right", no_wrap=True
         )
     for r in rows:
         limit = r.get("time_limit_s")
@@ -108,9 +108,10 @@ def _bench_tsp(args: argparse.Namespace) -> int:
             f"{100 * r['gap_to_best']:.2f} %",
             f"{100 * r['gap_worst']:.2f} %",
             f"{r['solve_s']:.4f}",
-            "default" if r["default"] else "",
+            "yes" if r["default"] else "",
         )
     console.print(table)
+    console.print("gap: median tour over the best known; solve s: median wall time per solve")
     best = rows[-1]
     proven = " (proven optimal)" if best["proven_optimal"] else ""
     console.print(f"best_known{proven}: {best['source']}")

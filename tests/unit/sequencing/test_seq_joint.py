@@ -66,6 +66,16 @@ def test_bench_with_the_joint_cost_reports_both_units(spec) -> None:
         spec=spec,
     )
     assert all(r["cost"] == "joint" for r in rows)
+    assert [r["solver"] for r in rows] == [
+        "lkh",
+        "ortools",
+        "nearest",
+        "lkh_euclidean",
+        "best_known",
+    ]
+    by = {r["solver"]: r for r in rows}
+    assert by["lkh_euclidean"]["tour_m"] <= by["lkh"]["tour_m"] + 1e-9  # shortest TCP path ...
+    assert by["lkh_euclidean"]["tour_cost"] >= by["lkh"]["tour_cost"] - 1e-9  # ... not in d_J
     assert rows[-1]["proven_optimal"] is True
     lkh = rows[0]
     assert lkh["gap_to_best"] <= 0.005
