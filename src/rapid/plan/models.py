@@ -195,10 +195,16 @@ class Part(_Model):
     @model_validator(mode="before")
     @classmethod
     def _state_from_flag(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "is_removed" in data and "state" not in data:
+        if not isinstance(data, dict):
+            return data
+        if "is_removed" in data and "state" not in data:
             flag = data["is_removed"]
             if isinstance(flag, bool):
                 data = {**data, "state": PartState.REMOVED if flag else PartState.PENDING}
+        elif "state" in data and "is_removed" not in data:
+            state = data["state"]
+            if isinstance(state, str):
+                data = {**data, "is_removed": state == PartState.REMOVED.value}
         return data
 
     @model_validator(mode="after")
