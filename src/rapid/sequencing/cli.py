@@ -72,6 +72,8 @@ def _bench_tsp(args: argparse.Namespace) -> int:
 
     err = Console(stderr=True)
     console = Console()
+    if not console.is_terminal:  # files and pipes get the whole table
+        console = Console(width=110)
     with err.status("rapid bench tsp") as status:
         inst, rows = run_tsp_bench(
             args.n,
