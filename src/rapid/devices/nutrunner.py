@@ -113,6 +113,7 @@ class SocketNutRunner(NutRunner):
         self._last_raw_t: int | None = None
         self._wraps = 0
         self._next_seq: int | None = None
+        self._last_t = -math.inf
 
     @property
     def endpoint(self) -> tuple[str, int]:
@@ -279,4 +280,10 @@ class SocketNutRunner(NutRunner):
             self.lost_samples += dg.seq - self._next_seq
         self._next_seq = dg.seq + n
         base = t0 + self._offset
-        self._buffer.extend([(base + k * dt, i, dg.seq + k) for k, i in enumerate(dg.current_a)])
+        rows = []
+        for k, i in enumerate(dg.current_a):
+            # the offset estimate only falls; keep the host times strictly increasing meanwhile
+            t = max(base + k * dt, self._last_t + 1e-6)
+            self._last_t = t
+            rows.append((t, i, dg.seq + k))
+        self._buffer.extend(rows)

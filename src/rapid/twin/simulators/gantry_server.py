@@ -64,8 +64,9 @@ class GantrySimServer(LineServer):
             raise CommandError("SYNTAX", f"{cmd} takes {want} argument(s), got {len(args)}")
         with self._lock:
             self.axis.advance()
+            reply = handler(self, args)
             self._physical_faults(cmd)
-            return handler(self, args)
+            return reply
 
     def _physical_faults(self, cmd: str) -> None:
         ax = self.axis

@@ -162,6 +162,7 @@ class NutRunnerSimServer(LineServer):
 
     def handle(self, conn: Connection, words: list[str]) -> str:
         with self._lock:
+            self._tick(time.monotonic())  # bring the model to now before the command acts
             if conn is not self.controller:
                 raise CommandError("BUSY", "another controller has taken over the board")
             self._last_rx = time.monotonic()
