@@ -8,7 +8,10 @@ coordinates, and the ray through pinhole point (u, v) in the colour optical fram
 
 Robustness: dropouts (0 / non-finite / outside the sensor range) are ignored; the part's depth is the
 median of the central part of the box (the part fills the centre, background fills the corners);
-points farther than `max(k * 1.4826 * MAD, min_band_m)` from it are outliers. The centroid is the ray
+points farther than `max(k * 1.4826 * MAD, min_band_m)` from it are outliers. Multipath ghosts
+(the IR projector's false returns, always too deep) are handled by preferring a depth cluster with
+at least `front_support` of the valid pixels when it lies more than `ghost_gap_m` in front of the
+median. The centroid is the ray
 through the box centre at that median depth (insensitive to which pixels dropped out); the
 axis-aligned box is the 2nd-98th percentile extent of the inlier points in `world`.
 """
@@ -80,6 +83,8 @@ def lift_detection(
     mad_k: float = 3.0,
     min_band_m: float = 0.004,
     min_points: int = 4,
+    front_support: float = 0.12,
+    ghost_gap_m: float = 0.012,
     max_sample_points: int = 64,
     rng: np.random.Generator | None = None,
 ) -> Detection3D | None:
@@ -105,6 +110,19 @@ def lift_detection(
     centre = (np.abs(uu - cu)[None, :] <= hw) & (np.abs(vv - cv)[:, None] <= hh) & valid
     ref = patch[centre] if centre.sum() >= min_points else patch[valid]
     z_med = float(np.median(ref))
+    # Multipath ghosts report a fastener centimetres too deep; real surfaces are never behind it.
+    # If a well-supported depth cluster lies `ghost_gap_m` in front of the median, it is the part.
+    z_all = np.sort(patch[valid])
+    support = max(min_points, int(front_support * z_all.size))
+    n_win = np.searchsorted(z_all, z_all + min_band_m, side="right") - np.arange(z_all.size)
+    first = np.flatnonzero(n_win >= support)
+    if first.size:
+        i0 = int(first[0])
+        front = z_all[i0 : i0 + int(n_win[i0])]
+        z_front = float(np.median(front))
+        if z_med - z_front > ghost_gap_m:
+            z_med = z_front
+            ref = front
     mad = float(np.median(np.abs(ref - z_med)))
     band = max(mad_k * 1.4826 * mad, min_band_m)
     inl = valid & (np.abs(patch - z_med) <= band)

@@ -145,6 +145,7 @@ class ObjectMemory:
         self._tree: cKDTree | None = None
         self._tree_ids: list[int] = []
         self._rng = np.random.default_rng(0)
+        self._views: list[tuple[np.ndarray, object]] = []  # (T_camera_world, intrinsics)
 
     # ------------------------------------------------------------------ internals
     def __len__(self) -> int:
@@ -244,6 +245,41 @@ class ObjectMemory:
     def add_many(self, dets: Iterable[Detection3D]) -> list[MemoryObject]:
         return [self.add(d) for d in dets]
 
+    def note_view(self, T_world_camera: np.ndarray, intrinsics) -> None:
+        """Record that a frame was taken from `T_world_camera` (for `support`)."""
+        self._views.append((np.linalg.inv(np.asarray(T_world_camera, float)), intrinsics))
+
+    @property
+    def n_views(self) -> int:
+        return len(self._views)
+
+    def views_seeing(self, p_world: np.ndarray, margin_px: float = 12.0) -> int:
+        """How many noted views had `p_world` inside the image (by `margin_px`) and depth range."""
+        n = 0
+        p = np.asarray(p_world, float)
+        for T_cw, K in self._views:
+            pc = T_cw[:3, :3] @ p + T_cw[:3, 3]
+            if not K.depth_min_m <= pc[2] <= K.depth_max_m:
+                continue
+            u = K.fx * pc[0] / pc[2] + K.cx
+            v = K.fy * pc[1] / pc[2] + K.cy
+            if (
+                margin_px <= u <= K.width - 1 - margin_px
+                and margin_px <= v <= K.height - 1 - margin_px
+            ):
+                n += 1
+        return n
+
+    def support(self, obj: MemoryObject) -> float:
+        """Observations / views that saw the object's place (1.0 when no views were noted).
+
+        A real part is detected in most views that see it; a multipath ghost or a one-off false
+        detection is not, so a low support marks it."""
+        if not self._views or obj.source == "operator":
+            return 1.0
+        seen = self.views_seeing(obj.p_world)
+        return 1.0 if seen == 0 else min(1.0, obj.n_obs / seen)
+
     def get(self, object_id: int) -> MemoryObject:
         try:
             return self._objects[int(object_id)]
@@ -261,12 +297,13 @@ class ObjectMemory:
         radius_m: float | None = None,
         min_probability: float = 0.0,
         min_observations: int = 1,
+        min_support: float = 0.0,
         resolve_conflicts: bool = True,
     ) -> list[tuple[str, np.ndarray, tuple[np.ndarray, np.ndarray], float]]:
         """Active objects as (label, centroid, (aabb_min, aabb_max), probability), best first.
 
         Filters: `label` (text), a ball (`near_world`, `radius_m`), minimum probability and
-        observations. With `resolve_conflicts`, where objects of different labels lie within
+        observations, and `min_support` (see `support`). With `resolve_conflicts`, where objects of different labels lie within
         `merge_distance_m` of each other only the one with the most evidence (sum of scores) is kept.
         """
         return [
@@ -282,6 +319,7 @@ class ObjectMemory:
                 radius_m=radius_m,
                 min_probability=min_probability,
                 min_observations=min_observations,
+                min_support=min_support,
                 resolve_conflicts=resolve_conflicts,
             )
         ]
@@ -294,6 +332,7 @@ class ObjectMemory:
         radius_m: float | None = None,
         min_probability: float = 0.0,
         min_observations: int = 1,
+        min_support: float = 0.0,
         resolve_conflicts: bool = True,
     ) -> list[MemoryObject]:
         """As `query` but returns the `MemoryObject`s (with ids, for `reject`)."""

@@ -121,3 +121,18 @@ def test_deproject_inverts_projection_and_camera_pose_follows_fk() -> None:
     assert np.allclose(T, forward_kinematics(spec, q)["tool0"] @ spec.T_tool0_camera())
     assert np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9)
     _ = translation  # imported for readers: poses are 4x4 transforms
+
+
+def test_multipath_ghost_over_most_of_the_part_is_ignored() -> None:
+    """A ghost reports 80 % of the fastener 3 cm too deep: the front cluster is still the part."""
+    rng = np.random.default_rng(11)
+    p_top = np.array([0.7, 0.1, 0.868])
+    T = _looking_down(p_top, 8.0, 20.0, dist=0.45)
+    depth, box = _scene(T, p_top, 0.007, plate_z=0.86)
+    x1, y1, x2, y2 = (int(c) for c in box)
+    region = depth[y1 - 4 : y2 + 4, x1 - 4 : x2 + 4]
+    hit = rng.random(region.shape) < 0.8
+    region[hit] += 0.03
+    lifted = lift_detection(Detection2D("nut", box, 0.9), depth, K, T)
+    assert lifted is not None
+    assert np.linalg.norm(lifted.p_world - p_top) < 1.5e-3

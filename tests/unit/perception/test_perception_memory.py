@@ -126,3 +126,22 @@ def test_query_filters_and_json_round_trip() -> None:
     assert back.add(_det("screw", [0.9, 0, 0.8])).id == 4  # ids continue after a reload
     with pytest.raises(ValidationError, match="rule"):
         ObjectMemory(rule="nearest")  # type: ignore[arg-type]
+
+
+def test_support_flags_one_off_detections_among_many_views() -> None:
+    from rapid.cell.spec import CameraIntrinsics
+
+    K = CameraIntrinsics()
+    mem = ObjectMemory()
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking down from 0.45 m above the parts
+    T[:3, 3] = [0.0, 0.0, 1.25]
+    real = np.array([0.02, 0.01, 0.8])
+    for k in range(5):
+        mem.note_view(T, K)
+        mem.add(_det("screw", real, score=0.9))
+        if k == 2:
+            mem.add(_det("screw", [-0.05, 0.03, 0.77], score=0.6))  # a ghost, seen once
+    assert len(mem.query()) == 2
+    kept = mem.query(min_support=0.5)
+    assert len(kept) == 1 and np.allclose(kept[0][1], real)
