@@ -83,7 +83,7 @@ def lift_detection(
     mad_k: float = 3.0,
     min_band_m: float = 0.004,
     min_points: int = 4,
-    front_support: float = 0.12,
+    front_support: float = 0.10,
     ghost_gap_m: float = 0.012,
     max_sample_points: int = 64,
     rng: np.random.Generator | None = None,
@@ -114,7 +114,8 @@ def lift_detection(
     # If a well-supported depth cluster lies `ghost_gap_m` in front of the median, it is the part.
     z_all = np.sort(patch[valid])
     support = max(min_points, int(front_support * z_all.size))
-    n_win = np.searchsorted(z_all, z_all + min_band_m, side="right") - np.arange(z_all.size)
+    window = 2.0 * min_band_m  # a tilted face spans a few mm of depth; ghosts are >= 2 cm deeper
+    n_win = np.searchsorted(z_all, z_all + window, side="right") - np.arange(z_all.size)
     first = np.flatnonzero(n_win >= support)
     if first.size:
         i0 = int(first[0])

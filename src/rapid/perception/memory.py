@@ -342,6 +342,8 @@ class ObjectMemory:
             if o.probability >= min_probability
             and (o.n_obs >= min_observations or o.source == "operator")
         ]
+        if min_support > 0:
+            objs = [o for o in objs if self.support(o) >= min_support]
         if resolve_conflicts and objs:
             objs = self._resolve(objs)
         if label is not None:
