@@ -1,0 +1,336 @@
+"""`TwinArm`: the UR16e on its gantry in the twin, a `rapid.devices.Arm`.
+
+It executes joint trajectories on the world (`World.set_q`, which the scene and the camera follow),
+after the interface's checks (joint limits, TCP inside the workspace envelope, joint speeds within
+`spec.qd_max`; refused with `WorkspaceViolation`, nothing moves). `move_to_joints` builds a
+synchronised trapezoidal move within the speed and acceleration limits (scaled by `speed_scale`)
+and checks every sample of it the same way; `move_linear` follows a straight TCP line with the
+gantry fixed (closed-form IK every 2 mm, branch kept continuous).
+
+The gantry axis. Given a `Gantry` device (e.g. `rapid.devices.gantry.SocketGantry` talking to the
+gantry simulator over its TCP protocol), joint 0 goes through it: the arm commands the gantry's
+final position at the speed the trajectory needs and reads the encoder back into the world, so the
+real protocol path is exercised. Without one, the twin drives joint 0 of the world directly. Either
+way `joint_positions()` reads the world.
+
+Force mode (the unscrew routine's "10 N down"): the socket advances along the TCP's +z until it
+touches what lies under it (a ray cast in the scene: fastener head, cover, module...), at most
+`force_travel_m`, and then follows that contact — when a fastener backs out and rises, the socket
+rides up with it — until `stop_force_mode()`. Time: `time_scale = 0` executes motions at once
+(tests, benchmarks; `motion_time_s` accumulates the motions' nominal duration); 1.0 is real time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+import time
+
+import numpy as np
+
+from rapid.cell.spec import CellSpec
+from rapid.devices import limits
+from rapid.devices.interfaces import Arm, Gantry, JointTrajectory
+from rapid.errors import DeviceError, UnreachableError, WorkspaceViolation
+from rapid.kinematics.fk import fk_tcp
+from rapid.twin.world import World
+
+__all__ = ["TwinArm", "trapezoid_trajectory"]
+
+_DT_S = 0.01
+
+
+def trapezoid_trajectory(
+    spec: CellSpec, q_start: np.ndarray, q_goal: np.ndarray, speed_scale: float = 1.0
+) -> JointTrajectory:
+    """A synchronised rest-to-rest trapezoidal joint move [m, rad, s] within `spec.qd_max` and
+    `spec.qdd_max` (scaled by `speed_scale`): every joint starts and ends together, sampled every
+    10 ms (end included)."""
+    q0 = np.asarray(q_start, dtype=float)
+    q1 = np.asarray(q_goal, dtype=float)
+    dq = q1 - q0
+    vmax = spec.qd_max * speed_scale
+    amax = spec.qdd_max * speed_scale
+    # the slowest joint sets the duration; its profile (scaled) is shared by all joints
+    durations = []
+    for d, v, a in zip(np.abs(dq), vmax, amax, strict=True):
+        if d <= v * v / a:
+            durations.append(2.0 * math.sqrt(d / a))
+        else:
+            durations.append(d / v + v / a)
+    T = max(durations) if durations else 0.0
+    if T <= 0:
+        return JointTrajectory(np.array([0.0]), q0[None, :].copy())
+    # a normalised trapezoid s(t) in [0, 1] with 1/4 acceleration, 1/2 cruise, 1/4 deceleration
+    # (speed 4/3, acceleration 16/3 per T), stretched until it respects every joint's limits
+    peak_v, peak_a = 4.0 / 3.0, 16.0 / 3.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        T_v = np.nanmax(np.where(dq != 0, np.abs(dq) * peak_v / vmax, 0.0))
+        T_a = np.nanmax(np.where(dq != 0, np.sqrt(np.abs(dq) * peak_a / amax), 0.0))
+    T = max(T_v, T_a, _DT_S)
+    n = max(2, int(math.ceil(T / _DT_S)) + 1)
+    t = np.linspace(0.0, T, n)
+    s = _trapezoid_s(t / T)
+    return JointTrajectory(t, q0[None, :] + s[:, None] * dq[None, :])
+
+
+def _trapezoid_s(u: np.ndarray) -> np.ndarray:
+    """Position of the normalised trapezoid at normalised time u in [0, 1]."""
+    a = 16.0 / 3.0
+    s = np.empty_like(u)
+    m1 = u < 0.25
+    m3 = u > 0.75
+    m2 = ~(m1 | m3)
+    s[m1] = 0.5 * a * u[m1] ** 2
+    s1 = 0.5 * a * 0.25**2
+    s[m2] = s1 + (4.0 / 3.0) * (u[m2] - 0.25)
+    s[m3] = 1.0 - 0.5 * a * (1.0 - u[m3]) ** 2
+    return s
+
+
+class TwinArm(Arm):
+    """The twin's arm (see the module docstring).
+
+    Args:
+        spec: the cell.
+        world: the world it moves in (its joint state is the arm's).
+        gantry: drive joint 0 through this device (None: drive the world directly).
+        scene: the `TwinScene` used for force-mode contact (default: built when first needed).
+        time_scale: 0 executes motions at once; 1.0 in real time.
+        force_travel_m: how far force mode advances looking for contact [m].
+    """
+
+    name = "twin arm"
+
+    def __init__(
+        self,
+        spec: CellSpec,
+        world: World,
+        *,
+        gantry: Gantry | None = None,
+        scene=None,
+        time_scale: float = 0.0,
+        force_travel_m: float = 0.03,
+    ) -> None:
+        super().__init__(spec)
+        if not time_scale >= 0:
+            raise WorkspaceViolation(f"time_scale must be >= 0, got {time_scale}")
+        self.world = world
+        self.gantry = gantry
+        self.time_scale = float(time_scale)
+        self.force_travel_m = float(force_travel_m)
+        self._scene = scene
+        self._owns_gantry = False
+        self._stop_event = threading.Event()
+        self._motion_lock = threading.RLock()
+        self._force_n: float | None = None
+        self._force_origin: np.ndarray | None = None
+        self._follower: threading.Thread | None = None
+        self._ik = None
+        self.motion_time_s = 0.0
+        """Sum of the nominal durations of every motion executed [s] (for benchmarks)."""
+
+    # ---- lifecycle -----------------------------------------------------------------------------
+    def _connect(self) -> None:
+        if self.gantry is not None:
+            if not self.gantry.is_connected:
+                self.gantry.connect()
+                self._owns_gantry = True
+            self.world.set_gantry(self.gantry.position_m)
+
+    def _disconnect(self) -> None:
+        self._end_force_mode()
+        if self.gantry is not None and self._owns_gantry:
+            self.gantry.disconnect()
+            self._owns_gantry = False
+
+    def _stop(self) -> None:
+        self._stop_event.set()
+        if self.gantry is not None and self.gantry.is_connected:
+            self.gantry.stop()
+
+    # ---- state ---------------------------------------------------------------------------------
+    def _joint_positions(self) -> np.ndarray:
+        return self.world.q
+
+    @property
+    def in_force_mode(self) -> bool:
+        return self._force_n is not None
+
+    # ---- motion --------------------------------------------------------------------------------
+    def _move_to_joints(self, q: np.ndarray, speed_scale: float) -> None:
+        traj = trapezoid_trajectory(self.spec, self.world.q, q, speed_scale)
+        limits.check_trajectory(self.spec, traj.t_s, traj.q)
+        self._execute_trajectory(traj)
+
+    def _execute_trajectory(self, trajectory: JointTrajectory) -> None:
+        if self.in_force_mode:
+            raise DeviceError("arm is in force mode; call stop_force_mode() before moving")
+        with self._motion_lock:
+            self._run(trajectory)
+
+    def _run(self, trajectory: JointTrajectory) -> None:
+        self._stop_event.clear()
+        t, q = trajectory.t_s, trajectory.q
+        gantry_moves = self.gantry is not None and abs(q[-1, 0] - q[0, 0]) > 1e-6
+        if gantry_moves:
+            dt = np.diff(t)
+            v_need = float(np.max(np.abs(np.diff(q[:, 0])) / dt)) if len(t) > 1 else 0.0
+            vmax = self.spec.gantry.max_speed_m_s * self.spec.safety.speed_scale
+            v = min(max(v_need, 0.01), vmax)
+            self.gantry.move_to(float(q[-1, 0]), speed_m_s=v, wait=False)
+        start = time.monotonic()
+        for i in range(len(t)):
+            if self._stop_event.is_set():
+                break
+            if self.time_scale > 0:
+                wait = start + (t[i] - t[0]) * self.time_scale - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+            qi = q[i].copy()
+            if self.gantry is not None:
+                qi[0] = self.world.q[0] if not gantry_moves else qi[0]
+            self.world.set_q(qi)
+        if gantry_moves:
+            status = self.gantry.wait_until_idle()
+            qf = self.world.q
+            qf[0] = status.position_m
+            self.world.set_q(qf)
+        self.motion_time_s += trajectory.duration_s
+        if self._stop_event.is_set():
+            raise DeviceError("motion stopped before the end of the trajectory")
+
+    def _solver(self):
+        if self._ik is None:
+            from rapid.kinematics.gantry import GantryIK, IKWeights
+
+            self._ik = GantryIK(
+                self.spec, weights=IKWeights(proximity=0.0, area=0.0), gantry_offsets_m=(0.0,)
+            )
+        return self._ik
+
+    def linear_path(
+        self, T_world_tcp: np.ndarray, speed_m_s: float, step_m: float = 0.002
+    ) -> JointTrajectory:
+        """The joint trajectory of a straight TCP line from here to `T_world_tcp` at
+        `speed_m_s` (gantry fixed; orientation interpolated by slerp), slowed down where a joint
+        would exceed its speed limit. Raises `UnreachableError` when a waypoint has no solution."""
+        from scipy.spatial.transform import Rotation, Slerp
+
+        q_now = self.world.q
+        T0 = fk_tcp(self.spec, q_now)
+        T1 = np.asarray(T_world_tcp, dtype=float)
+        dist = float(np.linalg.norm(T1[:3, 3] - T0[:3, 3]))
+        ang = float(Rotation.from_matrix(T0[:3, :3].T @ T1[:3, :3]).magnitude())
+        n = max(2, int(math.ceil(max(dist / step_m, ang / 0.01))) + 1)
+        s = np.linspace(0.0, 1.0, n)
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+        R = slerp(s).as_matrix()
+        qs = np.empty((n, 7))
+        qs[0] = q_now
+        ik = self._solver()
+        for i in range(1, n):
+            T = np.eye(4)
+            T[:3, :3] = R[i]
+            T[:3, 3] = T0[:3, 3] + s[i] * (T1[:3, 3] - T0[:3, 3])
+            result = ik.solve(T, qs[i - 1])
+            if not result:
+                raise UnreachableError(
+                    f"straight line blocked at {100 * s[i]:.0f}% (TCP {T[:3, 3].round(4).tolist()})"
+                )
+            qs[i] = result.best
+        dt_joint = np.max(np.abs(np.diff(qs, axis=0)) / self.spec.qd_max, axis=1)
+        dt_line = (dist / (n - 1)) / speed_m_s if dist > 0 else 0.0
+        dt = np.maximum(np.maximum(dt_joint * 1.01, dt_line), 1e-4)
+        return JointTrajectory(np.concatenate([[0.0], np.cumsum(dt)]), qs)
+
+    def _move_linear(self, T_world_tcp: np.ndarray, speed_m_s: float) -> None:
+        if self.in_force_mode:
+            raise DeviceError("arm is in force mode; call stop_force_mode() before moving")
+        traj = self.linear_path(T_world_tcp, speed_m_s)
+        limits.check_trajectory(self.spec, traj.t_s, traj.q)
+        with self._motion_lock:
+            self._run(traj)
+
+    # ---- force mode ----------------------------------------------------------------------------
+    def scene(self):
+        """The `TwinScene` used for contact (built on first use)."""
+        if self._scene is None:
+            from rapid.twin.scene import SceneOptions, TwinScene
+
+            self._scene = TwinScene(self.spec, self.world, SceneOptions(offscreen_size=(64, 48)))
+        return self._scene
+
+    def contact_distance_m(self, back_off_m: float = 0.0) -> float | None:
+        """Distance along the TCP's +z from the socket tip (moved back by `back_off_m`) to the
+        first surface of the pack (its parts included; the robot excluded) [m], None if none
+        within 1 m."""
+        T = fk_tcp(self.spec, self.world.q)
+        d = self.scene().ray_pack(T[:3, 3] - back_off_m * T[:3, 2], T[:3, 2])
+        if d is None or d > 1.0:
+            return None
+        return d - back_off_m
+
+    def _start_force_mode(self, force_n: float) -> None:
+        if self.in_force_mode:
+            self._force_n = force_n
+            return
+        with self._motion_lock:
+            d = self.contact_distance_m()
+            travel = self.force_travel_m if d is None else min(max(d, 0.0), self.force_travel_m)
+            T = fk_tcp(self.spec, self.world.q)
+            self._force_origin = T.copy()
+            if travel > 1e-5:
+                target = T.copy()
+                target[:3, 3] += travel * T[:3, 2]
+                traj = self.linear_path(target, 0.01)
+                limits.check_trajectory(self.spec, traj.t_s, traj.q)
+                self._run(traj)
+            self._force_n = force_n
+            self._follower = threading.Thread(
+                target=self._follow, name="twin-arm-force", daemon=True
+            )
+            self._follower.start()
+
+    def _follow(self) -> None:
+        """Keep the socket on its contact while in force mode (the fastener may rise)."""
+        seen = -1
+        while self._force_n is not None:
+            v = self.world.version
+            if v != seen:
+                seen = v
+                # a failed settle keeps the last pose; stop_force_mode() ends the loop
+                with contextlib.suppress(Exception):
+                    self._settle()
+                seen = self.world.version
+            time.sleep(0.005)
+
+    def _settle(self) -> None:
+        with self._motion_lock:
+            if self._force_n is None or self._force_origin is None:
+                return
+            back = 0.03
+            d = self.contact_distance_m(back_off_m=back)
+            if d is None or abs(d) < 2e-5:
+                return
+            T = fk_tcp(self.spec, self.world.q)
+            origin = self._force_origin
+            # stay within the force-mode window: from the start pose to force_travel_m beyond
+            along = float(np.dot(T[:3, 3] + d * T[:3, 2] - origin[:3, 3], origin[:3, 2]))
+            along = min(max(along, -self.force_travel_m), self.force_travel_m)
+            target = T.copy()
+            target[:3, 3] = origin[:3, 3] + along * origin[:3, 2]
+            q = self._solver().solve(target, self.world.q).best
+            if q is not None and self.spec.within_limits(q):
+                self.world.set_q(q)
+
+    def _stop_force_mode(self) -> None:
+        self._end_force_mode()
+
+    def _end_force_mode(self) -> None:
+        self._force_n = None
+        self._force_origin = None
+        if self._follower is not None:
+            self._follower.join(timeout=1.0)
+            self._follower = None
