@@ -6,6 +6,7 @@
 
 from rapid.sequencing.costs import JOINT_WEIGHTS, euclidean_matrix, joint_matrix, route_cost
 from rapid.sequencing.exact import held_karp
+from rapid.sequencing.joint import task_configurations
 from rapid.sequencing.nearest import nearest_neighbour
 from rapid.sequencing.order import (
     COSTS,
@@ -15,6 +16,7 @@ from rapid.sequencing.order import (
     order_matrix,
     order_tasks,
 )
+from rapid.sequencing.parts import part_tcp_poses
 
 __all__ = [
     "COSTS",
@@ -28,5 +30,7 @@ __all__ = [
     "nearest_neighbour",
     "order_matrix",
     "order_tasks",
+    "part_tcp_poses",
     "route_cost",
+    "task_configurations",
 ]

@@ -6,7 +6,7 @@ configuration) and ends at the last task, because the next step starts from wher
 return to the depot (the paper's Hamiltonian circuit). `rapid bench tsp` measures open paths.
 
 Solvers (`SOLVERS`): `"lkh"` (LKH-3 via elkai, the default: on the 68 top-cover fasteners it
-finds the best tour known in ~20 ms, see docs/BENCHMARKS.md), `"ortools"` (OR-Tools routing with
+finds the optimal tour in a few ms, see docs/BENCHMARKS.md), `"ortools"` (OR-Tools routing with
 guided local search for `time_limit_s`, the paper's), `"nearest"` (greedy baseline), `"exact"`
 (Held–Karp, up to 16 tasks).
 """
