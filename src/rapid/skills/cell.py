@@ -1,0 +1,112 @@
+"""`Cell`: the devices a session drives (arm on its gantry, nut-runner, camera) and its clock.
+
+The same object wraps the real drivers or the twin's devices (`rapid.skills.twin_cell`); skills see
+only the `rapid.devices` interfaces, never the twin's world. `move_to_pose` is the one place a
+Cartesian target becomes a joint motion: envelope check, the closed-form 7-DoF IK
+(`rapid.kinematics.GantryIK`), a joint move within the spec's speed limits; its planned duration is
+added to the clock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rapid.cell.spec import CellSpec
+from rapid.devices.interfaces import Arm, Camera, NutRunner
+from rapid.errors import UnreachableError, WorkspaceViolation
+from rapid.skills.clock import CellClock
+
+__all__ = ["Cell"]
+
+
+@dataclass
+class Cell:
+    """The devices of one cell (connected by the caller or by `connect()`).
+
+    arm: the arm + gantry (`Arm`); nutrunner: the tool (`NutRunner`); camera: the wrist RGB-D
+    camera (None: no vision); clock: the cell's time; extras: anything the builder keeps alive
+    (simulators, the twin's world for its own wiring); closers: called by `close()`.
+    """
+
+    spec: CellSpec
+    arm: Arm
+    nutrunner: NutRunner
+    camera: Camera | None = None
+    clock: CellClock = field(default_factory=CellClock)
+    extras: dict[str, Any] = field(default_factory=dict)
+    closers: list = field(default_factory=list)
+    _ik: Any = None
+
+    def connect(self) -> Cell:
+        for d in (self.arm, self.nutrunner, self.camera):
+            if d is not None:
+                d.connect()
+        return self
+
+    def halt(self) -> None:
+        """Stop every moving device now (errors swallowed so each one is reached)."""
+        for d in (self.nutrunner, self.arm):
+            try:
+                if d.is_connected:
+                    d.stop()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def close(self) -> None:
+        self.halt()
+        for d in (self.camera, self.nutrunner, self.arm):
+            if d is not None:
+                with contextlib.suppress(Exception):
+                    d.disconnect()
+        for fn in reversed(self.closers):
+            with contextlib.suppress(Exception):
+                fn()
+        self.closers.clear()
+
+    # ---- motion helpers -------------------------------------------------------------------------
+    def ik(self):
+        if self._ik is None:
+            from rapid.kinematics.gantry import GantryIK
+
+            self._ik = GantryIK(self.spec)
+        return self._ik
+
+    def solve(self, T_world_tcp: np.ndarray, q_from: np.ndarray | None = None) -> np.ndarray:
+        """The best joint solution for a TCP target in `world`; `WorkspaceViolation` outside the
+        envelope, `UnreachableError` without a solution."""
+        why = self.spec.workspace.violation(np.asarray(T_world_tcp)[:3, 3])
+        if why is not None:
+            raise WorkspaceViolation(why)
+        q0 = self.arm.joint_positions() if q_from is None else q_from
+        res = self.ik().solve(T_world_tcp, q0)
+        if not res:
+            raise UnreachableError(
+                f"no valid joint solution for the TCP at {np.round(T_world_tcp[:3, 3], 4).tolist()}"
+            )
+        return res.best
+
+    def move_to_pose(self, T_world_tcp: np.ndarray, *, speed_scale: float = 1.0) -> float:
+        """Joint move to the TCP target; returns the planned duration [s] (added to the clock)."""
+        q = self.solve(T_world_tcp)
+        return self.move_to_joints(q, speed_scale=speed_scale)
+
+    def move_to_joints(self, q: np.ndarray, *, speed_scale: float = 1.0) -> float:
+        from rapid.twin.arm import trapezoid_trajectory
+
+        traj = trapezoid_trajectory(self.spec, self.arm.joint_positions(), q, speed_scale)
+        self.arm.execute_trajectory(traj)
+        self.clock.add(traj.duration_s, "motion")
+        return traj.duration_s
+
+    def move_linear(self, T_world_tcp: np.ndarray, speed_m_s: float) -> float:
+        """Straight TCP line (gantry fixed); returns the distance / speed estimate of its time."""
+        p0 = self.arm.T_world_tcp()[:3, 3]
+        self.arm.move_linear(T_world_tcp, speed_m_s)
+        dist = float(np.linalg.norm(np.asarray(T_world_tcp)[:3, 3] - p0))
+        t = dist / speed_m_s
+        self.clock.add(t, "motion")
+        return t

@@ -1,0 +1,261 @@
+"""`CellSession`: the skills layer's facade, what the executor, the agent and the console drive.
+
+    from rapid.skills import CellSession, Strategy
+    with CellSession.twin(store_path="out/rapid.sqlite", seed=0) as cell:   # or CellSession(...)
+        cell.robot_state()                          # q, TCP pose (world), paused / stopped
+        cell.move_relative(0.2, 0.0, 0.0)           # [m] in world, bounded by the envelope
+        cell.scan()                                 # detect, lift, remember, register -> store
+        parts = cell.list_parts(step="s01", state="pending")
+        outcomes = cell.remove_parts([p.id for p in parts], strategy=Strategy.SERVO_RETRY)
+        cell.request_human("lift the cover plate off")   # through the operator channel
+
+Every removal goes through a skill whose sensors confirmed it; the store alone decides a part's
+state (`rapid.store`, DESIGN.md principle 3). The session never reads the twin's ground truth.
+
+Frames: `world` unless named (`battery` for part positions); units SI.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rapid.cell.spec import CellSpec
+from rapid.errors import StoreError, ValidationError, WorkspaceViolation
+from rapid.skills.control import RunControl
+from rapid.skills.operator import CliOperator, OperatorChannel
+from rapid.skills.results import PartInfo, RemovalOutcome, RobotState, ScanResult, Strategy
+from rapid.store.records import StoredPart
+from rapid.store.store import Store
+
+__all__ = ["CellSession", "MAX_RELATIVE_MOVE_M"]
+
+MAX_RELATIVE_MOVE_M = 0.5
+"""The longest single relative move the session accepts [m] (a jog, not a transfer)."""
+
+
+def part_info(sp: StoredPart) -> PartInfo:
+    pose = sp.pose
+    pos = None if pose is None else (pose.position.x, pose.position.y, pose.position.z)
+    return PartInfo(
+        id=sp.id,
+        step_id=sp.step_id,
+        label=sp.label,
+        kind=sp.part.kind.value,
+        state=sp.state.value,
+        position_battery_m=pos,
+        source=sp.part.source.value,
+        attempts=sp.attempts,
+    )
+
+
+class CellSession:
+    """The cell (devices + store + operator) seen through its skills.
+
+    Args:
+        spec: the cell.
+        store: an open `Store` (the session does not close it unless `owns_store`).
+        cell: the devices (`rapid.skills.cell.Cell`: arm, nut-runner, camera, clock).
+        operator: who answers `request_human` (default: a terminal prompt).
+        plan_id: the plan in the store (None: the store's only plan).
+        run_id: the store run the session's actions belong to (None: none).
+    """
+
+    def __init__(
+        self,
+        spec: CellSpec,
+        store: Store,
+        cell: Any,
+        *,
+        operator: OperatorChannel | None = None,
+        plan_id: str | None = None,
+        run_id: int | None = None,
+        owns_store: bool = False,
+    ) -> None:
+        self.spec = spec
+        self.store = store
+        self.cell = cell
+        self.operator = operator or CliOperator()
+        self.plan_id = plan_id
+        self.run_id = run_id
+        self.control = RunControl()
+        self.control.add_halt_hook(cell.halt)
+        self._owns_store = owns_store
+        self._skills = None
+
+    # ---- construction ---------------------------------------------------------------------------
+    @classmethod
+    def twin(
+        cls,
+        store_path: str | Path,
+        *,
+        spec: CellSpec | None = None,
+        seed: int = 0,
+        plan=None,
+        world_config=None,
+        operator: OperatorChannel | None = None,
+        **cell_kw: Any,
+    ) -> CellSession:
+        """A session on a fresh twin pack of seed `seed`, with the store at `store_path` (the plan,
+        default the Ioniq 5 template, is imported when the store holds none)."""
+        from rapid.skills.twin_cell import build_twin_cell
+
+        spec = spec or CellSpec.default()
+        store = Store.open(store_path)
+        try:
+            if not store.plan_ids():
+                if plan is None:
+                    from rapid.plan.templates import ioniq5
+
+                    plan = ioniq5(spec)
+                store.import_plan(plan, source="template", actor="session")
+            plan_now = store.export_plan()
+            cell = build_twin_cell(spec, plan_now, seed=seed, world_config=world_config, **cell_kw)
+        except BaseException:
+            store.close()
+            raise
+        return cls(spec, store, cell, operator=operator, owns_store=True)
+
+    def close(self) -> None:
+        self.cell.close()
+        if self._owns_store:
+            self.store.close()
+
+    def __enter__(self) -> CellSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- state ----------------------------------------------------------------------------------
+    def robot_state(self) -> RobotState:
+        """The joints and TCP pose as the encoders read them, and the run control's flags."""
+        q = self.cell.arm.joint_positions()
+        return RobotState(
+            q=q,
+            T_world_tcp=self.cell.arm.T_world_tcp(),
+            paused=self.control.paused,
+            stopped=self.control.stopped,
+        )
+
+    def list_parts(
+        self,
+        step: str | None = None,
+        label: str | None = None,
+        state: str | Iterable[str] | None = None,
+    ) -> list[PartInfo]:
+        """Parts of the plan as the store holds them, filtered by step id, label, state(s)."""
+        return [
+            part_info(p)
+            for p in self.store.parts(self.plan_id, step=step, label=label, state=state)
+        ]
+
+    # ---- motion ---------------------------------------------------------------------------------
+    def move_relative(
+        self, dx: float, dy: float, dz: float, *, speed_scale: float = 0.5
+    ) -> RobotState:
+        """Move the TCP by (dx, dy, dz) in `world` [m], orientation kept. Refused with
+        `WorkspaceViolation` (nothing moves) when the target leaves the workspace envelope, the
+        move is longer than `MAX_RELATIVE_MOVE_M`, or no joint solution exists."""
+        d = np.array([dx, dy, dz], dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)):
+            raise ValidationError(f"dx, dy, dz must be finite numbers, got {d.tolist()}", "dx")
+        if float(np.linalg.norm(d)) > MAX_RELATIVE_MOVE_M:
+            raise WorkspaceViolation(
+                f"relative move of {np.linalg.norm(d):.3f} m exceeds {MAX_RELATIVE_MOVE_M} m; "
+                "split it into shorter moves"
+            )
+        self.control.checkpoint()
+        T = self.cell.arm.T_world_tcp()
+        T[:3, 3] += d
+        why = self.spec.workspace.violation(T[:3, 3])
+        if why is not None:
+            raise WorkspaceViolation(why)
+        self.cell.move_to_pose(T, speed_scale=speed_scale)
+        return self.robot_state()
+
+    # ---- skills ---------------------------------------------------------------------------------
+    def skills(self):
+        """The removal skills bound to this session (`rapid.skills.removal.RemovalSkills`)."""
+        if self._skills is None:
+            from rapid.skills.removal import RemovalSkills
+
+            self._skills = RemovalSkills(self)
+        return self._skills
+
+    def scan(self, region: Sequence[float] | None = None, *, step: str | None = None) -> ScanResult:
+        """Scan the pack (or `region` = (x_min, y_min, x_max, y_max) in `battery` [m]) with the
+        wrist camera: detect, lift to 3D, merge in the object memory, register the plan's parts
+        (pose set, source = vision) and store the detections."""
+        from rapid.skills.scan_skill import scan
+
+        self.control.checkpoint()
+        return scan(self, region=region, step=step)
+
+    def remove_parts(
+        self,
+        part_ids: Sequence[str],
+        strategy: Strategy | str = Strategy.SERVO_RETRY,
+        *,
+        order: bool = True,
+    ) -> list[RemovalOutcome]:
+        """Remove each part (in TSP order when `order`) with `strategy`; every outcome is the
+        store's verdict on the skill's evidence. Parts already removed are reported, not
+        attempted again. Raises `StopRequested` when the run is stopped (the outcomes so far are
+        in the store)."""
+        strategy = Strategy(strategy)
+        ids = list(part_ids)
+        known = {p.id for p in self.store.parts(self.plan_id)}
+        unknown = [i for i in ids if i not in known]
+        if unknown:
+            raise StoreError(f"no part(s) {unknown} in the plan")
+        return self.skills().remove_many(ids, strategy, order=order)
+
+    def request_human(self, instruction: str) -> str:
+        """Ask the operator to do something; returns their answer. Logged in the store."""
+        text = (instruction or "").strip()
+        if not text:
+            raise ValidationError("instruction must not be blank", path="instruction")
+        self.store.append_event(
+            "operator.requested",
+            {"instruction": text},
+            plan_id=self._pid(),
+            run_id=self.run_id,
+            actor="cell",
+        )
+        answer = self.operator.request(text)
+        self.store.append_event(
+            "operator.answered",
+            {"instruction": text, "answer": answer},
+            plan_id=self._pid(),
+            run_id=self.run_id,
+            actor=self.operator.name,
+        )
+        return answer
+
+    # ---- run control ----------------------------------------------------------------------------
+    def pause(self) -> None:
+        """Finish the motion in progress, then wait (the next checkpoint blocks)."""
+        self.control.pause()
+
+    def resume(self) -> None:
+        self.control.resume()
+
+    def stop(self) -> None:
+        """Stop now: the devices halt and nothing more is attempted (`StopRequested`)."""
+        self.control.stop()
+
+    def sim_time_s(self) -> float:
+        """The cell time so far (simulated on the twin) [s]."""
+        return self.cell.clock.now()
+
+    def _pid(self) -> str:
+        if self.plan_id is None:
+            ids = self.store.plan_ids()
+            if len(ids) != 1:
+                raise StoreError(f"the store holds plans {ids}; give the session a plan_id")
+            self.plan_id = ids[0]
+        return self.plan_id
