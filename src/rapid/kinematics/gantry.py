@@ -342,9 +342,11 @@ class GantryIK:
         T = _check_pose(T_world_tcp, "T_world_tcp", batch=False)
         qc = self._check_q(q_current, 1)[0]
         g = self.gantry_candidates(float(qc[0]))
-        R_b, p_b = self._base_tool0(T[None])
-        p = p_b[0] - g[:, None] * self._axis_base  # (G, 3)
-        e = self._enumerate(R_b[0], p, g, qc)
+        R_wt, p_wt = T[:3, :3], T[:3, 3]
+        R_b = self._R_bw @ R_wt @ self._R_tcp_tool0
+        p_b = self._R_bw @ (p_wt + R_wt @ self._p_tcp_tool0 - self._p_wb0)
+        p = p_b - g[:, None] * self._axis_base  # (G, 3)
+        e = self._enumerate(R_b, p, g, qc)
         ok = e["ok"].ravel()
         idx = np.flatnonzero(ok)
         if idx.size > 1:
@@ -371,13 +373,30 @@ class GantryIK:
                 gantry_candidates_m=g,
             )
 
-    def solve_batch(self, T_world_tcp: np.ndarray, q_current: np.ndarray) -> IKBatchResult:
+    def solve_batch(
+        self, T_world_tcp: np.ndarray, q_current: np.ndarray, chunk: int = 32
+    ) -> IKBatchResult:
         """`solve` for N poses at once: `T_world_tcp` `(N, 4, 4)`, `q_current` `(7,)` or `(N, 7)`.
 
-        Vectorised over poses, candidates and families together (no Python loop over poses)."""
+        Vectorised over poses, candidates and families together (no Python loop over poses or
+        candidates); poses go through in chunks of `chunk` so the temporaries stay in cache.
+        """
         T = _check_pose(T_world_tcp, "T_world_tcp", batch=True)
         n = T.shape[0]
         qc = self._check_q(q_current, n)
+        if chunk < 1:
+            raise KinematicsError(f"chunk must be >= 1, got {chunk}")
+        parts = [self._batch(T[s : s + chunk], qc[s : s + chunk]) for s in range(0, n, chunk)]
+        if len(parts) == 1:
+            return parts[0]
+        fields = {
+            k: np.concatenate([getattr(p, k) for p in parts])
+            for k in IKBatchResult.__dataclass_fields__
+        }
+        return IKBatchResult(**fields)
+
+    def _batch(self, T: np.ndarray, qc: np.ndarray) -> IKBatchResult:
+        n = T.shape[0]
         G = len(self.gantry_offsets_m)
         K = G * N_FAMILIES
         lo, hi = self._travel
@@ -400,9 +419,8 @@ class GantryIK:
         oks = ok[rows, order]
 
         def take(a: np.ndarray, fill: float) -> np.ndarray:
-            a = np.broadcast_to(a, (n * G, N_FAMILIES, *a.shape[2:])).reshape(n, K, *a.shape[2:])
-            a = a[rows, order]
-            return np.where(oks.reshape(n, K, *([1] * (a.ndim - 2))), a, fill)
+            a = np.broadcast_to(a, (n * G, N_FAMILIES)).reshape(n, K)[rows, order]
+            return np.where(oks, a, fill)
 
         q = np.empty((n, K, 7))
         q[..., 0] = np.repeat(g, N_FAMILIES, axis=1)[rows, order]

@@ -2,7 +2,8 @@
 
 `J` is 6 x 7, rows `[v; omega]` (linear velocity of a frame's origin [m/s], angular velocity
 [rad/s]), both expressed in `world`; column 0 is the gantry (prismatic: `[axis_world; 0]`), columns
-1..6 the arm joints (revolute: `[z x (p_frame - p_joint); z]`, joint i turning about DH z_{i-1}).
+1..6 the arm joints (revolute: `[z x (p_frame - p_joint); z]`, joint i turning about DH z_{i-1}); for `link{k}` the
+columns of joints after k are zero.
 
 The manipulability `sqrt(det(J J^T))` does not depend on which frame's origin the linear rows refer
 to, nor on the frame they are expressed in: moving the reference point maps `J` to `M J` with the
@@ -17,7 +18,7 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.kinematics.fk import check_q, forward_kinematics
 
-__all__ = ["jacobian", "manipulability", "JACOBIAN_FRAMES"]
+__all__ = ["jacobian", "manipulability", "ur_gantry_manipulability", "JACOBIAN_FRAMES"]
 
 JACOBIAN_FRAMES = ("tcp", "tool0", "camera", "link1", "link2", "link3", "link4", "link5", "link6")
 
@@ -41,7 +42,9 @@ def jacobian(spec: CellSpec, q: np.ndarray, frame: str = "tcp") -> np.ndarray:
     axis_world = spec.gantry.origin.matrix()[:3, :3] @ spec.gantry.axis.array()
     J[..., :3, 0] = axis_world
     parents = ["ur_base", "link1", "link2", "link3", "link4", "link5"]
-    for i, name in enumerate(parents, start=1):
+    # link k moves with joints 1..k only; the tool frames with all six
+    n_arm = int(frame[4:]) if frame.startswith("link") else 6
+    for i, name in enumerate(parents[:n_arm], start=1):
         z = frames[name][..., :3, 2]
         p = frames[name][..., :3, 3]
         J[..., :3, i] = np.cross(z, p_ee - p)
@@ -52,11 +55,16 @@ def jacobian(spec: CellSpec, q: np.ndarray, frame: str = "tcp") -> np.ndarray:
 def manipulability(spec: CellSpec, q: np.ndarray) -> np.ndarray | float:
     """Yoshikawa manipulability `sqrt(det(J J^T))` of the 6 x 7 Jacobian, for `q` `(..., 7)`.
 
-    Units: the determinant mixes metres and radians (m^3 for the linear rows); 0 at a singularity.
+    Exact closed form (`ur_gantry_manipulability`; equal to `det(J J^T)` of `jacobian` to rounding,
+    see the tests), exactly 0 at a singularity of the chain. Units mix m and rad.
     """
-    J = jacobian(spec, q)
-    det = np.linalg.det(J @ np.swapaxes(J, -1, -2))
-    w = np.sqrt(np.maximum(det, 0.0))
+    q = check_q(q)
+    dh = spec.arm.dh
+    axis_world = spec.gantry.origin.matrix()[:3, :3] @ spec.gantry.axis.array()
+    R_world_base = (spec.gantry.origin.matrix() @ spec.T_gantry_urbase())[:3, :3]
+    w = ur_gantry_manipulability(
+        q[..., 1:], R_world_base.T @ axis_world, (dh[0].d, dh[1].a, dh[2].a, dh[3].d, dh[4].d)
+    )
     return float(w) if np.ndim(w) == 0 else w
 
 

@@ -125,9 +125,7 @@ class KdlNrJlSolver:
         self._Twb0 = T_wb0[:3].tolist()
         axis = spec.gantry.origin.matrix()[:3, :3] @ spec.gantry.axis.array()
         self._axis = axis.tolist()
-        self._dh = [
-            (row.d, row.a, math.cos(row.alpha), math.sin(row.alpha)) for row in spec.arm.dh
-        ]
+        self._dh = [(row.d, row.a, math.cos(row.alpha), math.sin(row.alpha)) for row in spec.arm.dh]
         self._Ttcp = spec.T_tool0_tcp()[:3].tolist()
 
     def _fk_jac(self, q: list[float]) -> tuple[list[list[float]], list[float], list[list[float]]]:
@@ -146,19 +144,35 @@ class KdlNrJlSolver:
             ps.append((a03, a13, a23))
             ct, st = math.cos(q[i + 1]), math.sin(q[i + 1])
             # T = A @ [[ct, -st ca, st sa, a ct], [st, ct ca, -ct sa, a st], [0, sa, ca, d]]
-            b00, b01, b02 = a00 * ct + a01 * st, -a00 * st * ca + a01 * ct * ca + a02 * sa, (
-                a00 * st * sa - a01 * ct * sa + a02 * ca
+            b00, b01, b02 = (
+                a00 * ct + a01 * st,
+                -a00 * st * ca + a01 * ct * ca + a02 * sa,
+                (a00 * st * sa - a01 * ct * sa + a02 * ca),
             )
-            b10, b11, b12 = a10 * ct + a11 * st, -a10 * st * ca + a11 * ct * ca + a12 * sa, (
-                a10 * st * sa - a11 * ct * sa + a12 * ca
+            b10, b11, b12 = (
+                a10 * ct + a11 * st,
+                -a10 * st * ca + a11 * ct * ca + a12 * sa,
+                (a10 * st * sa - a11 * ct * sa + a12 * ca),
             )
-            b20, b21, b22 = a20 * ct + a21 * st, -a20 * st * ca + a21 * ct * ca + a22 * sa, (
-                a20 * st * sa - a21 * ct * sa + a22 * ca
+            b20, b21, b22 = (
+                a20 * ct + a21 * st,
+                -a20 * st * ca + a21 * ct * ca + a22 * sa,
+                (a20 * st * sa - a21 * ct * sa + a22 * ca),
             )
             a03 += a * b00 + d * a02
             a13 += a * b10 + d * a12
             a23 += a * b20 + d * a22
-            a00, a01, a02, a10, a11, a12, a20, a21, a22 = b00, b01, b02, b10, b11, b12, b20, b21, b22
+            a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
+                b00,
+                b01,
+                b02,
+                b10,
+                b11,
+                b12,
+                b20,
+                b21,
+                b22,
+            )
         # tool0 -> tcp
         (t00, t01, t02, t03), (t10, t11, t12, t13), (t20, t21, t22, t23) = self._Ttcp
         R = [
@@ -204,10 +218,7 @@ class KdlNrJlSolver:
             R, (px, py, pz), J = self._fk_jac(q)
             # KDL diff(f, goal): rotation part = rotvec(R_goal R^T) in the base frame
             E = [
-                [
-                    Rg[i][0] * R[j][0] + Rg[i][1] * R[j][1] + Rg[i][2] * R[j][2]
-                    for j in range(3)
-                ]
+                [Rg[i][0] * R[j][0] + Rg[i][1] * R[j][1] + Rg[i][2] * R[j][2] for j in range(3)]
                 for i in range(3)
             ]
             wx, wy, wz = _rotvec(E)
@@ -215,7 +226,7 @@ class KdlNrJlSolver:
             if max(abs(dx[0]), abs(dx[1]), abs(dx[2]), abs(wx), abs(wy), abs(wz)) < eps:
                 return np.array(q), True, it
             U, S, Vt = svd(np.array(J), full_matrices=False)
-            Sinv = np.where(S < pinv_eps, 0.0, 1.0 / np.where(S < pinv_eps, 1.0, S))
+            Sinv = np.where(pinv_eps > S, 0.0, 1.0 / np.where(pinv_eps > S, 1.0, S))
             dq = (Vt.T * Sinv) @ (U.T @ np.array(dx))
             for j, v in enumerate(dq.tolist()):
                 x = q[j] + v

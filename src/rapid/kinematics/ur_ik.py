@@ -278,7 +278,7 @@ class URAnalyticIK:
         s3sq = 1.0 - c3 * c3
         ok_e = s3sq >= tol * tol
         s3 = np.sqrt(np.maximum(s3sq, 0.0))
-        c3 = np.clip(c3, -1.0, 1.0)
+        # |c3| > 1 (out of reach) leaves s3 = 0: finite angles, and the family is invalid anyway
         phi = np.arctan2(Y, X)
         beta = np.arctan2(a3 * s3, a2 + a3 * c3)
         t3 = np.arctan2(s3, c3)
