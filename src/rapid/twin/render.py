@@ -151,11 +151,14 @@ class Renderer:
         m.cam_quat[cid] = (w, x, y, z)
         m.cam_resolution[cid] = (intr.width, intr.height)
         m.cam_sensorsize[cid] = (intr.width * _PITCH_M, intr.height * _PITCH_M)
-        # MuJoCo's principal point is an offset from the image centre (pixel edges, y up)
+        # MuJoCo's principal point is an offset of the frustum from the image centre, in sensor
+        # length, with the opposite sign of the pixel offset on both axes (measured by
+        # tests/integration/twin/test_twin_render.py::test_principal_point_and_scaled_intrinsics;
+        # pixel centres at integer coordinates, image y down)
         m.cam_intrinsic[cid] = (
             intr.fx * _PITCH_M,
             intr.fy * _PITCH_M,
-            (intr.cx + 0.5 - 0.5 * intr.width) * _PITCH_M,
+            -(intr.cx + 0.5 - 0.5 * intr.width) * _PITCH_M,
             (0.5 * intr.height - intr.cy - 0.5) * _PITCH_M,
         )
         mujoco.mj_camlight(m, d)
