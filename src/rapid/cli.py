@@ -24,12 +24,14 @@ COMMAND_MODULES: tuple[str, ...] = (
     "rapid.store.cli",
     "rapid.twin.cli",
     "rapid.demo",
+    "rapid.perception.cli",
 )
 # Modules with `register_bench(bench_subparsers)`.
 BENCH_MODULES: tuple[str, ...] = (
     "rapid.kinematics.cli",
     "rapid.motion.cli",
     "rapid.sequencing.cli",
+    "rapid.perception.cli",
 )
 
 

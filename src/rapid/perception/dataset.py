@@ -23,7 +23,13 @@ import numpy as np
 
 from rapid.perception.labels import PART_LABELS
 
-__all__ = ["DatasetSummary", "write_dataset", "tile_boxes", "render_test_frames"]
+__all__ = [
+    "DatasetSummary",
+    "write_dataset",
+    "write_twin_split",
+    "tile_boxes",
+    "render_test_frames",
+]
 
 
 @dataclass(frozen=True)
@@ -178,3 +184,49 @@ def write_dataset(
         + f"names:\n{names}\n"
     )
     return DatasetSummary(out, n_train, n_val, n_test, n_boxes, seed)
+
+
+def write_twin_split(
+    out_dir: str | Path,
+    n_frames: int,
+    seed: int,
+    split: str = "train",
+    tiles: bool = True,
+    empty_tile_keep: float = 0.15,
+    progress: Callable[[int, int], None] | None = None,
+) -> int:
+    """Add `n_frames` twin-rendered frames (`rapid.perception.twin_frames`) to `split`, as tiles
+    (training) or whole frames (val / test); returns the number of images written."""
+    from rapid.perception.twin_frames import twin_frames
+
+    out = Path(out_dir)
+    (out / "images" / split).mkdir(parents=True, exist_ok=True)
+    (out / "labels" / split).mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed + 31)
+    n = 0
+    for k, f in enumerate(twin_frames(n_frames, seed)):
+        H, W = f.colour.shape[:2]
+        name = f"twin{seed:03d}_{k:05d}"
+        if not tiles:
+            _save_png(out / "images" / split / f"{name}.png", f.colour)
+            (out / "labels" / split / f"{name}.txt").write_text(
+                _yolo_lines(f.boxes_xyxy, f.labels, W, H)
+            )
+            n += 1
+        else:
+            tw, th = W // 2, H // 2
+            for ty in range(2):
+                for tx in range(2):
+                    b, keep = tile_boxes(f.boxes_xyxy, tx * tw, ty * th, tw, th)
+                    if len(keep) == 0 and rng.random() > empty_tile_keep:
+                        continue
+                    labs = [f.labels[i] for i in keep]
+                    tile = f.colour[ty * th : (ty + 1) * th, tx * tw : (tx + 1) * tw]
+                    _save_png(out / "images" / split / f"{name}_t{ty}{tx}.png", tile)
+                    (out / "labels" / split / f"{name}_t{ty}{tx}.txt").write_text(
+                        _yolo_lines(b, labs, tw, th)
+                    )
+                    n += 1
+        if progress:
+            progress(k + 1, n_frames)
+    return n

@@ -6,7 +6,13 @@ YOLO label files of a training set, and are mapped back to these strings at the 
 
 from __future__ import annotations
 
-__all__ = ["PART_LABELS", "FASTENER_LABELS", "normalise_label"]
+__all__ = [
+    "PART_LABELS",
+    "FASTENER_LABELS",
+    "PLAN_LABEL_CLASSES",
+    "normalise_label",
+    "detector_class",
+]
 
 PART_LABELS: tuple[str, ...] = (
     "bolt",
@@ -25,3 +31,26 @@ FASTENER_LABELS: frozenset[str] = frozenset({"bolt", "interior screw", "nut", "s
 def normalise_label(text: str) -> str:
     """Lower-case, single-spaced, underscores as spaces: `"Screw_Hole"` -> `"screw hole"`."""
     return " ".join(str(text).replace("_", " ").lower().split())
+
+
+PLAN_LABEL_CLASSES: dict[str, str] = {
+    "large screw": "bolt",
+    "module screw": "interior screw",
+    "small busbar": "busbar",
+    "large busbar": "busbar",
+    "controller busbar": "busbar",
+    "hole": "screw hole",
+}
+"""Plan labels that name a detector class by another word."""
+
+_KIND_CLASSES = {"nut": "nut", "bolt": "bolt", "busbar": "busbar", "connector": "orange cover"}
+
+
+def detector_class(label: str, kind: str | None = None) -> str | None:
+    """The detector class a plan part is seen as (`"large screw"` -> `"bolt"`), None if none."""
+    lab = normalise_label(label)
+    if lab in PART_LABELS:
+        return lab
+    if lab in PLAN_LABEL_CLASSES:
+        return PLAN_LABEL_CLASSES[lab]
+    return _KIND_CLASSES.get(str(kind or "").lower())

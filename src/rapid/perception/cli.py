@@ -1,0 +1,267 @@
+"""`rapid vision ...`, `rapid scan` and `rapid bench vision`.
+
+- `rapid vision dataset -o DIR` renders a labelled YOLO training set (procedural scenes + twin frames).
+- `rapid vision train DATA.yaml -o model.onnx` trains a YOLO11 with ultralytics (the `[vision-train]`
+  extra; `--python` runs it in another environment that has it) and exports ONNX.
+- `rapid vision detect IMAGE.png` prints the shipped detector's detections.
+- `rapid scan` scans the twin's Ioniq 5 pack: path, detect, lift, merge, register, store.
+- `rapid bench vision` measures detection and 3D localisation on held-out twin data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+__all__ = ["register", "register_bench"]
+
+
+def _progress(description: str, total: int):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    prog = Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
+    )
+    prog.start()
+    task = prog.add_task(description, total=total or None)
+
+    def update(done: int, tot: int) -> None:
+        prog.update(task, completed=done, total=tot)
+        if done >= tot:
+            prog.stop()
+
+    return update
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from rapid.perception.dataset import write_dataset, write_twin_split
+
+    summary = write_dataset(args.out, scenes=args.scenes, views=args.views, seed=args.seed,
+                            val_frames=args.val_frames, progress=_progress("procedural scenes", args.scenes * args.views))  # fmt: skip
+    n_twin = 0
+    if args.twin_frames:
+        n_twin = write_twin_split(args.out, args.twin_frames, seed=args.seed + 1, split="train",
+                                  progress=_progress("twin frames", args.twin_frames))  # fmt: skip
+        write_twin_split(
+            args.out, max(4, args.twin_frames // 16), seed=args.seed + 2, split="val", tiles=False
+        )
+    print(
+        f"wrote {summary.n_train_images + n_twin} training tiles ({n_twin} from the twin), "
+        f"{summary.n_val_images} validation frames to {args.out} (seed {args.seed})"
+    )
+    print("boxes:", json.dumps(summary.n_boxes))
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    cmd = [
+        args.python or sys.executable, "-m", "rapid.perception.train", args.data, "-o", args.out,
+        "--epochs", str(args.epochs), "--imgsz", str(args.imgsz), "--batch", str(args.batch),
+        "--seed", str(args.seed), "--project", args.project, "--arch", args.arch,
+    ]  # fmt: skip
+    if args.hours:
+        cmd += ["--hours", str(args.hours)]
+    if args.weights:
+        cmd += ["--weights", args.weights]
+    if args.python is None:
+        try:
+            import ultralytics  # noqa: F401
+        except ImportError:
+            from rapid.errors import ConfigError
+
+            raise ConfigError(
+                "training needs ultralytics: pip install 'rapid-disassembly[vision-train]', "
+                "or pass --python PATH of an environment that has it"
+            ) from None
+    env = dict(os.environ)
+    src = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return subprocess.call(cmd, env=env)
+
+
+def _detect(args: argparse.Namespace) -> int:
+    import numpy as np
+    from PIL import Image
+
+    from rapid.perception.detector import load_detector
+
+    det = load_detector(args.backend, args.model, score_threshold=args.score)
+    img = np.asarray(Image.open(args.image).convert("RGB"))
+    dets = det.detect(img, args.prompt or None)
+    rows = [
+        {
+            "label": d.label,
+            "box_xyxy": [round(float(v), 1) for v in d.box_xyxy],
+            "score": round(d.score, 4),
+        }
+        for d in dets
+    ]
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        for r in rows:
+            print(f"{r['label']:>15s}  {r['score']:.3f}  {r['box_xyxy']}")
+        print(f"{len(rows)} detection(s)")
+    return 0
+
+
+def _scan(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from rich.console import Console
+    from rich.table import Table
+
+    from rapid.cell.spec import CellSpec
+    from rapid.perception.pipeline import ScanSettings, twin_scan
+    from rapid.plan.templates import template
+
+    spec = CellSpec.load(args.cell) if args.cell else CellSpec.default()
+    if args.plan:
+        from rapid.plan import load_plan
+
+        plan = load_plan(args.plan)
+    else:
+        plan = template("ioniq5", spec)
+    store = None
+    plan_id = None
+    if args.store:
+        from rapid.store import Store
+
+        store = Store.open(args.store)
+        ids = store.plan_ids()
+        plan_id = ids[-1] if ids else store.import_plan(plan)
+    settings = ScanSettings(height_m=args.height, overlap=args.overlap, rule=args.rule)
+    report, _world = twin_scan(spec, plan, seed=args.seed, settings=settings, store=store, plan_id=plan_id,
+                               progress=_progress("scanning", 0))  # fmt: skip
+    reg = report.registration
+    con = Console()
+    t = Table(title=f"scan of the twin pack (seed {args.seed}): {report.scan.views} views, "
+              f"{len(report.objects)} objects fused")  # fmt: skip
+    for col in ("label", "plan", "found", "missed", "false positives"):
+        t.add_column(col, justify="right" if col != "label" else "left")
+    for lab, c in reg.per_label.items():
+        t.add_row(
+            lab, str(c["nominal"]), str(c["found"]), str(c["missed"]), str(c["false_positives"])
+        )
+    con.print(t)
+    off = reg.offset_m * 1e3
+    con.print(
+        f"found {report.found}, missed {len(report.missed)}, false positives {len(report.false_positives)}; "
+        f"pack offset ({off[0]:.1f}, {off[1]:.1f}, {off[2]:.1f}) mm, yaw {np.degrees(reg.yaw_rad):.2f} deg; "
+        f"median residual {reg.residual_median_m * 1e3:.2f} mm; "
+        f"detector {np.median(report.scan.infer_ms):.0f} ms/frame"
+    )
+    if report.missed:
+        con.print("missed: " + ", ".join(report.missed))
+    if args.out_plan:
+        from rapid.plan import save_plan
+
+        save_plan(report.plan, args.out_plan)
+        con.print(f"updated plan written to {args.out_plan}")
+    if store is not None:
+        con.print(
+            f"{len(report.detection_ids)} detection(s) stored in {args.store} (plan {plan_id})"
+        )
+        store.close()
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"found": report.found, "missed": report.missed, "false_positives": report.false_positives,
+                       "per_label": reg.per_label, "offset_m": reg.offset_m.tolist(), "yaw_rad": reg.yaw_rad,
+                       "views": report.scan.views}, fh, indent=2)  # fmt: skip
+    return 0
+
+
+import numpy as np  # noqa: E402  (used by _scan's summary; numpy is light next to the rest)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from rapid.perception.bench import PAPER, run_vision_bench
+
+    print(f"rapid bench vision: {args.images} held-out twin frames, seed {args.seed}")
+    res = run_vision_bench(args.images, args.seed, json_path=args.json, confusion_png=args.confusion,
+                           scan=not args.no_scan, model=args.model, progress_factory=_progress)  # fmt: skip
+    f = res.figures
+    print(f"{'metric':<22s}{'ours':>10s}{'paper (YOLO-World X)':>24s}")
+    for k in ("map50", "map50_95", "precision", "recall"):
+        print(f"{k:<22s}{f[k]:>10.4f}{PAPER[k]:>24.4f}")
+    print(f"{'infer_ms_median':<22s}{f['infer_ms_median']:>10.1f}")
+    for k, v in sorted(res.per_class_ap50.items()):
+        print(f"  AP50 {k:<16s}{v:>8.4f}")
+    if not args.no_scan:
+        for k in ("loc_err_median_mm", "loc_err_p95_mm", "duplicates", "missed", "false_positives_3d",
+                  "fasteners_scored", "scan_views", "scan_s"):  # fmt: skip
+            v = f[k]
+            print(f"{k:<22s}{v:>10.2f}" if isinstance(v, float) else f"{k:<22s}{v:>10d}")
+        b = res.baseline.get("iou_rule", {})
+        print("baseline: the paper's 3D-IoU merge rule on the same detections: " + json.dumps(b))
+    if res.confusion_png:
+        print(f"confusion matrix: {res.confusion_png}")
+    if args.json:
+        print(f"wrote {args.json}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    v = sub.add_parser("vision", help="the detector: datasets, training, detection")
+    vs = v.add_subparsers(dest="vision_command", metavar="ACTION")
+    vs.required = True
+    d = vs.add_parser("dataset", help="render a labelled YOLO training set")
+    d.add_argument("-o", "--out", required=True)
+    d.add_argument("--scenes", type=int, default=72)
+    d.add_argument("--views", type=int, default=5)
+    d.add_argument("--twin-frames", type=int, default=260)
+    d.add_argument("--val-frames", type=int, default=24)
+    d.add_argument("--seed", type=int, default=0)
+    d.set_defaults(handler=_dataset)
+    t = vs.add_parser("train", help="train a YOLO11 (ultralytics) and export ONNX")
+    t.add_argument("data", help="data.yaml written by `rapid vision dataset`")
+    t.add_argument("-o", "--out", required=True, help="output .onnx")
+    t.add_argument("--epochs", type=int, default=40)
+    t.add_argument("--hours", type=float, default=None)
+    t.add_argument("--imgsz", type=int, default=320)
+    t.add_argument("--batch", type=int, default=16)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--arch", default="yolo11n.yaml")
+    t.add_argument("--weights", default=None, help="local .pt to continue from")
+    t.add_argument("--project", default="runs/rapid-vision")
+    t.add_argument("--python", default=None, help="python of an environment with ultralytics")
+    t.set_defaults(handler=_train)
+    x = vs.add_parser("detect", help="detect parts in an image")
+    x.add_argument("image")
+    x.add_argument("--prompt", action="append", help="text label to look for (repeatable)")
+    x.add_argument("--backend", default="onnx", choices=["onnx", "ultralytics"])
+    x.add_argument("--model", default=None)
+    x.add_argument("--score", type=float, default=0.35)
+    x.add_argument("--json", action="store_true")
+    x.set_defaults(handler=_detect)
+
+    s = sub.add_parser(
+        "scan", help="scan the pack (twin by default): detect, lift, merge, register"
+    )
+    s.add_argument("--seed", type=int, default=0, help="the twin pack's seed")
+    s.add_argument("--plan", default=None, help="plan JSON (default: the ioniq5 template)")
+    s.add_argument("--cell", default=None, help="cell.toml (default: the built-in cell)")
+    s.add_argument("--store", default=None, help="SQLite store to write detections and poses to")
+    s.add_argument("--height", type=float, default=0.40, help="camera height above the pack [m]")
+    s.add_argument("--overlap", type=float, default=0.35)
+    s.add_argument("--rule", default="distance", choices=["distance", "iou"])
+    s.add_argument("--out-plan", default=None, help="write the registered plan here")
+    s.add_argument("--json", default=None)
+    s.set_defaults(handler=_scan)
+
+
+def register_bench(bench_sub: argparse._SubParsersAction) -> None:
+    b = bench_sub.add_parser(
+        "vision", help="detection mAP and scan localisation on held-out twin data"
+    )
+    b.add_argument("--images", type=int, default=100)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--json", default=None)
+    b.add_argument("--confusion", default="vision_confusion.png", help="confusion matrix PNG path")
+    b.add_argument("--model", default=None)
+    b.add_argument("--no-scan", action="store_true", help="detection only")
+    b.set_defaults(handler=_bench)
