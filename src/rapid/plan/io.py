@@ -18,7 +18,7 @@ import pydantic
 
 from rapid.errors import PlanError
 from rapid.errors import ValidationError as RapidValidationError
-from rapid.plan.models import Plan
+from rapid.plan.models import Plan, check_ids
 
 __all__ = [
     "format_path",
@@ -93,10 +93,40 @@ def plan_from_dict(data: Any, source: str = "") -> Plan:
         # Strict JSON validation: "1.5" is not a number and "true" is not a boolean.
         return Plan.model_validate_json(text, strict=True)
     except pydantic.ValidationError as exc:
-        _raise(_problems(exc), source)
+        problems = _problems(exc)
+        seen = {path for path, _ in problems}
+        # The cross-field rules run only on a well-typed plan; check what can be read of them
+        # here too, so one pass reports every problem.
+        problems += [(p, m) for p, m in _raw_cross_check(data) if p not in seen]
+        _raise(problems, source)
     except RapidValidationError as exc:  # pragma: no cover - raised outside pydantic's wrapping
         _raise(exc.errors or [(exc.path or "<root>", str(exc))], source)
     raise AssertionError("unreachable")
+
+
+def _raw_cross_check(data: dict[str, Any]) -> list[tuple[str, str]]:
+    """`cross_check` on a plan document that did not validate: ids that are strings only."""
+    steps = data.get("steps")
+    if not isinstance(steps, list):
+        return []
+    shell = []
+    for step in steps:
+        if not isinstance(step, dict):
+            shell.append(None)
+            continue
+        parts = step.get("parts") if isinstance(step.get("parts"), list) else []
+        requires = step.get("requires") if isinstance(step.get("requires"), list) else []
+        shell.append(
+            (
+                step.get("id") if isinstance(step.get("id"), str) else None,
+                [r if isinstance(r, str) else None for r in requires],
+                [
+                    p.get("id") if isinstance(p, dict) and isinstance(p.get("id"), str) else None
+                    for p in parts
+                ],
+            )
+        )
+    return check_ids(shell)
 
 
 def _reject_constant(name: str) -> float:

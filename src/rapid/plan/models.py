@@ -47,6 +47,8 @@ __all__ = [
     "Plan",
     "FASTENER_KINDS",
     "NOMINAL_TORQUE_NM",
+    "cross_check",
+    "check_ids",
 ]
 
 PLAN_FORMAT = "rapid.plan/1"
@@ -334,20 +336,34 @@ class Plan(_Model):
 
 def cross_check(plan: Plan) -> list[tuple[str, str]]:
     """Rules across fields, as (JSON path, message) pairs; empty when the plan is consistent."""
+    return check_ids([(s.id, list(s.requires), [p.id for p in s.parts]) for s in plan.steps])
+
+
+def check_ids(
+    steps: list[tuple[str | None, list[str | None], list[str | None]] | None],
+) -> list[tuple[str, str]]:
+    """Unique step and part ids, `requires` naming earlier steps. Each step is given as
+    (id, requires, part ids); None stands for a value that is not a string (reported elsewhere)."""
     problems: list[tuple[str, str]] = []
     step_at: dict[str, int] = {}
-    for i, step in enumerate(plan.steps):
-        if step.id in step_at:
+    for i, step in enumerate(steps):
+        if step is None or step[0] is None:
+            continue
+        if step[0] in step_at:
             problems.append(
                 (
                     f"steps[{i}].id",
-                    f"duplicate step id '{step.id}' (first at steps[{step_at[step.id]}])",
+                    f"duplicate step id '{step[0]}' (first at steps[{step_at[step[0]]}])",
                 )
             )
         else:
-            step_at[step.id] = i
-    for i, step in enumerate(plan.steps):
-        for j, ref in enumerate(step.requires):
+            step_at[step[0]] = i
+    for i, step in enumerate(steps):
+        if step is None:
+            continue
+        for j, ref in enumerate(step[1]):
+            if ref is None:
+                continue
             path = f"steps[{i}].requires[{j}]"
             if ref not in step_at:
                 problems.append((path, f"unknown step '{ref}'; steps are {list(step_at)}"))
@@ -355,17 +371,21 @@ def cross_check(plan: Plan) -> list[tuple[str, str]]:
                 problems.append(
                     (
                         path,
-                        f"step '{ref}' is not before step '{step.id}'; requires names earlier steps",
+                        f"step '{ref}' is not before step '{step[0]}'; requires names earlier steps",
                     )
                 )
     part_at: dict[str, str] = {}
-    for i, step in enumerate(plan.steps):
-        for k, part in enumerate(step.parts):
+    for i, step in enumerate(steps):
+        if step is None:
+            continue
+        for k, part_id in enumerate(step[2]):
+            if part_id is None:
+                continue
             path = f"steps[{i}].parts[{k}].id"
-            if part.id in part_at:
+            if part_id in part_at:
                 problems.append(
-                    (path, f"duplicate part id '{part.id}' (first at {part_at[part.id]})")
+                    (path, f"duplicate part id '{part_id}' (first at {part_at[part_id]})")
                 )
             else:
-                part_at[part.id] = path
+                part_at[part_id] = path
     return problems

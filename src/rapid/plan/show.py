@@ -54,18 +54,18 @@ def plan_table(plan: Plan, title: str | None = None) -> Table:
     table = Table(
         title=title or f"{plan.name} ({plan.id}); poses in the {plan.frame} frame",
         box=box.SIMPLE_HEAD,
+        pad_edge=False,
     )
-    table.add_column("#", justify="right")
     table.add_column("step", no_wrap=True)
-    table.add_column("name", max_width=26)
+    table.add_column("name", min_width=18, max_width=26)
     table.add_column("actor", no_wrap=True)
     table.add_column("hazards", no_wrap=True)
     table.add_column("parts", justify="right", no_wrap=True)
     table.add_column("fasteners", justify="right")
     table.add_column("posed", justify="right")
-    table.add_column("states", max_width=30)
+    table.add_column("states", min_width=22)
     table.add_column("manual s", justify="right")
-    for i, step in enumerate(plan.steps, start=1):
+    for step in plan.steps:
         counts: dict[PartState, int] = {}
         for p in step.parts:
             counts[p.state] = counts.get(p.state, 0) + 1
@@ -73,7 +73,6 @@ def plan_table(plan: Plan, title: str | None = None) -> Table:
         if step.expected_count is not None and step.expected_count != len(step.parts):
             n += f" of {step.expected_count}"
         table.add_row(
-            str(i),
             step.id,
             step.name,
             step.actor.value,

@@ -150,11 +150,19 @@ def test_all_problems_are_listed() -> None:
     doc["steps"][0]["parts"][0]["confidence"] = "x"
     doc["steps"][1]["actor"] = "cobot"
     doc["name"] = 5
+    doc["steps"][1]["parts"][0]["id"] = "a.s1"  # and the cross-field rules, in the same pass
+    doc["steps"][1]["requires"] = ["zz"]
     with pytest.raises(PlanError) as info:
         plan_from_dict(doc)
-    paths = {p for p, _ in info.value.errors}
-    assert {"steps[0].parts[0].confidence", "steps[1].actor", "name"} <= paths
-    assert "2 more problem" in str(info.value)
+    paths = [p for p, _ in info.value.errors]
+    assert set(paths) == {
+        "steps[0].parts[0].confidence",
+        "steps[1].actor",
+        "name",
+        "steps[1].parts[0].id",
+        "steps[1].requires[0]",
+    }
+    assert len(paths) == 5 and "4 more problem" in str(info.value)
 
 
 @pytest.mark.parametrize(
