@@ -89,7 +89,8 @@ def test_family_index_is_the_branch_bits():
     T = fk6(np.array([0.3, -1.2, 1.4, -0.7, 1.1, 0.4]))
     fams = IK.solve_list(T)
     assert len(fams) == 8
-    for f, (t1, t2, t3, t4, t5, t6) in fams:
+    for f, sol in fams:
+        t3, t5 = sol[2], sol[4]
         assert (t5 < 0) == bool(f & 2)
         assert (t3 < 0) == bool(f & 1)
     t1_by_shoulder = {f >> 2: round(s[0], 9) for f, s in fams}

@@ -1,0 +1,90 @@
+"""`rapid bench ik` at reduced size: the success bound, the JSON contract, reachable goals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rapid.cell.spec import CellSpec
+from rapid.cli import main
+from rapid.kinematics import GantryIK, fk_tcp
+from rapid.kinematics.bench import run_ik_bench, sample_goal_poses
+
+SPEC = CellSpec.default()
+
+
+def test_goals_are_reachable_by_construction_and_seeded():
+    a = sample_goal_poses(SPEC, 50, np.random.default_rng(1))
+    b = sample_goal_poses(SPEC, 50, np.random.default_rng(1))
+    np.testing.assert_array_equal(a.T_world_tcp, b.T_world_tcp)
+    np.testing.assert_allclose(fk_tcp(SPEC, a.q_source), a.T_world_tcp, atol=1e-15)
+    ev = GantryIK(SPEC).evaluate(a.q_source)
+    assert ev["valid"].all()
+    top = SPEC.battery.placement.position.z + SPEC.battery.size_m[2]
+    z = a.T_world_tcp[:, :3, 3][:, 2]
+    assert np.all((z >= top) & (z <= top + 0.15 + 1e-12))
+    tilt = np.degrees(np.arccos(-a.T_world_tcp[:, 2, 2]))
+    assert np.all(tilt <= 20.0 + 1e-9)
+    assert a.draws >= 50
+
+
+def test_reduced_benchmark_meets_the_success_bound():
+    pytest.importorskip("eaik")
+    pytest.importorskip("ur_analytic_ik")
+    out = run_ik_bench(SPEC, poses=100, seed=0, kdl_poses=4, kdl_seeds=5, batch_poses=300,
+                       peers=True)  # fmt: skip
+    rows = {r["method"]: r for r in out["rows"]}
+    assert set(rows) == {
+        "analytical",
+        "analytical_batch",
+        "kdl_1_seed",
+        "kdl_5_seeds",
+        "eaik_6dof",
+        "ur_analytic_ik_6dof",
+        "analytical_6dof",
+    }
+    ana = rows["analytical"]
+    assert ana["success_rate"] >= 0.999
+    assert ana["candidates_mean"] == pytest.approx(168, abs=20)
+    assert ana["manipulability_median"] > 0
+    assert out["checks"]["analytical_max_fk_error"] < 1e-9
+    assert rows["analytical_batch"]["success_rate"] >= 0.999
+    assert rows["analytical_batch"]["poses_per_s"] > 0
+    for r in rows.values():
+        assert {"method", "success_rate", "mean_s"} <= set(r)
+        assert 0.0 <= r["success_rate"] <= 1.0
+    assert rows["kdl_5_seeds"]["success_rate"] >= rows["kdl_1_seed"]["success_rate"]
+    # the peers return the same solution sets as our closed form on every goal
+    assert out["checks"]["peer_agreement"] == {"eaik_6dof": 1.0, "ur_analytic_ik_6dof": 1.0}
+    assert rows["analytical_6dof"]["success_rate"] == 1.0
+
+
+def test_cli_writes_the_json_contract(tmp_path, capsys):
+    path = tmp_path / "ik.json"
+    rc = main(["bench", "ik", "--poses", "20", "--seed", "3", "--kdl-poses", "2", "--kdl-seeds",
+               "3", "--batch-poses", "40", "--json", str(path)])  # fmt: skip
+    assert rc == 0
+    data = json.loads(path.read_text())
+    methods = [r["method"] for r in data["rows"]]
+    assert methods == ["analytical", "analytical_batch", "kdl_1_seed", "kdl_3_seeds"]
+    for r in data["rows"]:
+        for key in ("method", "success_rate", "mean_s", "median_s", "p95_s"):
+            assert key in r
+    assert data["config"]["seed"] == 3
+    printed = capsys.readouterr().out
+    assert "analytical" in printed and "99.3%" in printed  # the paper's figure beside ours
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--poses", "0"], "--poses"),
+        (["--kdl-seeds", "0"], "--kdl-seeds"),
+        (["--tilt-deg", "95"], "--tilt-deg"),
+    ],
+)
+def test_cli_bad_arguments(args, message, capsys):
+    assert main(["bench", "ik", *args]) == 2
+    assert message in capsys.readouterr().err

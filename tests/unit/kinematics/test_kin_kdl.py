@@ -1,0 +1,98 @@
+"""KDL-equivalent NR_JL baseline: its own FK / Jacobian, convergence, limits, restarts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rapid.cell.spec import CellSpec
+from rapid.errors import KinematicsError
+from rapid.geometry import rot_x, rot_y, rot_z
+from rapid.kinematics import GantryIK, fk_tcp, jacobian
+from rapid.kinematics.kdl_baseline import KDL_EPS, KDL_MAXITER, KdlNrJlSolver, _rotvec
+
+SPEC = CellSpec.default()
+KDL = KdlNrJlSolver(SPEC)
+HOME = SPEC.q_home()
+
+
+def test_defaults_are_kdls():
+    assert (KDL_EPS, KDL_MAXITER) == (1e-6, 100)
+    assert (KDL.eps, KDL.maxiter, KDL.pinv_eps) == (1e-6, 100, 1e-5)
+
+
+def test_own_fk_and_jacobian_equal_the_packages():
+    rng = np.random.default_rng(0)
+    for q in rng.uniform(SPEC.q_lower, SPEC.q_upper, (20, 7)):
+        np.testing.assert_allclose(KDL.fk(q), fk_tcp(SPEC, q), atol=1e-14)
+        np.testing.assert_allclose(KDL.jacobian(q), jacobian(SPEC, q), atol=1e-14)
+
+
+@pytest.mark.parametrize(
+    "R",
+    [
+        np.eye(3),
+        rot_x(0.3)[:3, :3],
+        (rot_z(2.0) @ rot_y(-1.1))[:3, :3],
+        rot_x(math.pi)[:3, :3],
+        rot_y(math.pi)[:3, :3],
+        (rot_z(0.7) @ rot_x(math.pi) @ rot_z(-0.7))[:3, :3],
+        rot_z(math.pi - 1e-9)[:3, :3],
+    ],
+)
+def test_rotvec_inverts_the_exponential(R):
+    from scipy.spatial.transform import Rotation
+
+    w = np.array(_rotvec(R.tolist()))
+    assert np.linalg.norm(w) <= math.pi + 1e-9
+    np.testing.assert_allclose(Rotation.from_rotvec(w).as_matrix(), R, atol=1e-8)
+
+
+def test_converges_from_a_nearby_seed_within_eps():
+    q_goal = HOME + np.array([0.1, 0.1, -0.1, 0.1, 0.1, -0.1, 0.1])
+    T = fk_tcp(SPEC, q_goal)
+    q, conv, it = KDL.solve(T, HOME)
+    assert conv and 0 < it < 20
+    err = np.abs(fk_tcp(SPEC, q) - T)
+    assert err[:3, 3].max() < 1e-6
+
+
+def test_stays_within_joint_limits_and_reports_failure():
+    """A goal reachable only far away in joint space from a bad seed: clamped, never outside."""
+    T = fk_tcp(SPEC, HOME)
+    seed = SPEC.q_upper.copy()
+    seed[0] = 0.0
+    q, conv, it = KDL.solve(T, seed)
+    assert SPEC.within_limits(q)
+    if not conv:
+        assert it == KDL_MAXITER
+
+
+def test_restarts_are_seeded_and_stop_at_the_first_accepted():
+    ik = GantryIK(SPEC)
+    T = fk_tcp(SPEC, HOME + np.array([0.6, 0.5, 0.4, -0.3, 0.6, 0.5, -0.4]))
+    a = KDL.solve_restarts(T, HOME, seeds=20, rng=np.random.default_rng(4), accept=ik.is_valid)
+    b = KDL.solve_restarts(T, HOME, seeds=20, rng=np.random.default_rng(4), accept=ik.is_valid)
+    assert a.attempts == b.attempts and a.iterations == b.iterations
+    np.testing.assert_array_equal(a.q, b.q)
+    if a.success:
+        assert ik.is_valid(a.q)
+        assert np.abs(fk_tcp(SPEC, a.q) - T)[:3, 3].max() < 1e-6
+        assert a.attempts <= 20
+
+
+def test_accept_rejects_converged_solutions():
+    T = fk_tcp(SPEC, HOME)
+    r = KDL.solve_restarts(T, HOME, seeds=3, rng=np.random.default_rng(0), accept=lambda q: False)
+    assert r.converged and not r.success and r.attempts == 3
+
+
+def test_bad_arguments():
+    with pytest.raises(KinematicsError):
+        KdlNrJlSolver(SPEC, eps=0.0)
+    with pytest.raises(KinematicsError, match="rng"):
+        KDL.solve_restarts(fk_tcp(SPEC, HOME), HOME, seeds=5)
+    with pytest.raises(KinematicsError, match="seeds"):
+        KDL.solve_restarts(fk_tcp(SPEC, HOME), HOME, seeds=0)
