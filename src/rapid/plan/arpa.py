@@ -52,6 +52,8 @@ FLANGE_TOLERANCE_M = 0.015
 
 _KEY = re.compile(r"^(?P<label>[A-Za-z][A-Za-z0-9 ]*?)_(?P<index>\d{1,9})$")
 
+_NOTE_KEY = re.compile(r"arpa key '([^']+)'")
+
 _LABEL_KINDS: dict[str, PartKind] = {
     "nut": PartKind.NUT,
     "screw": PartKind.SCREW,
@@ -281,10 +283,9 @@ def arpa_to_plan(
 
 
 def _arpa_key(part: Part, used: set[str], counters: dict[str, int]) -> str:
-    if "'" in part.notes:  # an imported part remembers its original key
-        m = re.search(r"arpa key '([^']+)'", part.notes)
-        if m and _KEY.match(m.group(1)) and m.group(1) not in used:
-            return m.group(1)
+    m = _NOTE_KEY.search(part.notes)  # an imported part remembers its original key
+    if m and _KEY.match(m.group(1)) and m.group(1) not in used:
+        return m.group(1)
     if _KEY.match(part.id) and part.id not in used:
         return part.id
     label = " ".join(w.capitalize() for w in part.label.split()) or "Part"
