@@ -29,18 +29,20 @@ origin, about its z axis, expressed in the link's own frame).
 Geom names (stable): `floor`; `arch_rail`, `arch_beam_{0,1}`, `arch_leg_{0..3}`; `table`;
 `battery_body`, `battery_cover` (absent with `cover=False`); `part/<name>` per part; `gantry_plate`,
 `gantry_carriage`, `gantry_riser`; `base`; `link1_pan`, `link1_shoulder`; `link2_upper_arm`,
-`link2_elbow`; `link3_forearm`, `link3_wrist1`; `link4_wrist2`; `link5_wrist3`; `tool_flange`,
-`tool_mount`, `tool_body`, `tool_extension`, `tool_socket`, `camera_bracket`, `camera_body`.
+`link2_elbow`; `link3_forearm`, `link3_wrist1`; `link4_wrist2`; `link5_wrist3`; `tool_mount`,
+`tool_body`, `tool_extension`, `tool_socket`, `camera_bracket`, `camera_body`. Robot geoms are
+capsules and boxes only (MuJoCo's analytic colliders; cylinders go through its slower general
+convex collider).
 
 Collision classes: environment geoms have `contype=2 conaffinity=1`, robot geoms (gantry carriage
 and arm, tool, camera) `contype=1 conaffinity=3`, so the environment never collides with itself and
 the robot collides with the environment and with itself. Adjacent links are excluded (`<exclude>`),
-as are the pairs that touch by construction (listed in `SELF_COLLISION_EXCLUDES`). Part geoms carry
+as are the carriage on its rail and the pairs that touch by construction (listed in `SELF_COLLISION_EXCLUDES`). Part geoms carry
 `contype=4 conaffinity=0`-style bits of their own (`PART_CONTYPE`) so a caller can choose to ignore
 them (the socket's final approach to a fastener is a force-controlled move, not a planned one).
 
 Collision primitive sizes (UR16e; chosen to enclose the published outline with a few mm to spare,
-radii in m): shoulder and upper-arm housings 0.075 (joint size 4), upper-arm tube 0.055 offset
+radii in m): shoulder and upper-arm housings 0.075 (joint size 4), upper-arm tube 0.050 offset
 0.176 laterally, forearm tube 0.050 offset 0.040, wrist housings 0.045, flange 0.045. The lateral
 offsets are measured along the joint axes from the DH link plane; the wrist-1 offset is `d4`. Tool:
 a mount up to the socket axis (`spec.tool.flange_to_axis_m`), a right-angle head (capsule of radius 0.040) along the socket axis from 0.02 m
@@ -86,6 +88,7 @@ ROBOT_BODIES = ("gantry", "ur_base", "link1", "link2", "link3", "link4", "link5"
 # Pairs of bodies never checked against each other: joint neighbours, and pairs that touch by
 # construction (the shoulder housing turns inside the base's outline; the wrist housings overlap).
 SELF_COLLISION_EXCLUDES: tuple[tuple[str, str], ...] = (
+    ("arch", "gantry"),
     ("gantry", "ur_base"),
     ("gantry", "link1"),
     ("ur_base", "link1"),
@@ -104,7 +107,7 @@ SELF_COLLISION_EXCLUDES: tuple[tuple[str, str], ...] = (
 LINK_RADII_M: dict[str, float] = {
     "base": 0.080,
     "shoulder": 0.075,
-    "upper_arm": 0.055,
+    "upper_arm": 0.050,
     "forearm": 0.050,
     "wrist": 0.045,
     "flange": 0.045,
@@ -282,6 +285,12 @@ def _parts(parts: Iterable[PartGeom]) -> list[str]:
     return out
 
 
+def _tz(z: float) -> np.ndarray:
+    T = np.eye(4)
+    T[2, 3] = z
+    return T
+
+
 def _dh_matrix(d: float, a: float, alpha: float) -> np.ndarray:
     ca, sa = math.cos(alpha), math.sin(alpha)
     return np.array([[1, 0, 0, a], [0, ca, -sa, 0], [0, sa, ca, d], [0, 0, 0, 1.0]])
@@ -329,32 +338,14 @@ def _tool_geoms(spec: CellSpec) -> list[str]:
     ext0 = t.head_length_m
     ext1 = ext0 + t.extension_length_m
     tip = t.reach_m
+    r_mount, r_ext, r_sock = LINK_RADII_M["flange"], 0.012, 0.016
     out = [
-        _geom(
-            "tool_flange",
-            "cylinder",
-            "robot",
-            pos=_f((0, 0, -0.012)),
-            size=_f((LINK_RADII_M["flange"], 0.012)),
-        ),
-        _geom(
-            "tool_mount",
-            "cylinder",
-            "robot",
-            pos=_f((0, 0, 0.5 * (zc - 0.04))),
-            size=_f((0.045, 0.5 * (zc - 0.04))),
-        ),
+        # flange and mount up to the head, one capsule along tool0 z
+        _capsule("tool_mount", (0, 0, r_mount - 0.024), (0, 0, zc - 0.04), r_mount),
         _capsule("tool_body", (-0.02, 0, zc), (ext0 - 0.04, 0, zc), 0.040),
-        _geom(
-            "tool_extension",
-            "cylinder",
-            "robot",
-            fromto=_f((ext0 - 0.04, 0, zc, ext1, 0, zc)),
-            size="0.012",
-        ),
-        _geom(
-            "tool_socket", "cylinder", "robot", fromto=_f((ext1, 0, zc, tip, 0, zc)), size="0.016"
-        ),
+        _capsule("tool_extension", (ext0 - 0.04, 0, zc), (ext1 - r_ext, 0, zc), r_ext),
+        # the socket's rounded end reaches the tip exactly
+        _capsule("tool_socket", (ext1, 0, zc), (tip - r_sock, 0, zc), r_sock),
     ]
     T_cam = spec.T_tool0_camera()
     # Camera body: 90 (x) x 25 (y) x 25 (z) mm, the optical frame on its front face.
@@ -397,6 +388,7 @@ def build_cell_mjcf(
     carriage[2, 3] = pz + 0.5 * _CARRIAGE_HEIGHT
     T_gb = spec.T_gantry_urbase()
     riser_len = float(np.linalg.norm(T_gb[:3, 3]))
+    r_base = LINK_RADII_M["base"]
     gantry_geoms = [
         _box("gantry_plate", plate, (0.5 * px, 0.5 * py, 0.5 * pz), group="robot"),
         _box(
@@ -408,17 +400,15 @@ def build_cell_mjcf(
     ]
     if riser_len > 1e-6:
         gantry_geoms.append(
-            _geom(
+            _capsule(
                 "gantry_riser",
-                "cylinder",
-                "robot",
-                fromto=_f((0, 0, 0, *T_gb[:3, 3])),
-                size=_f((LINK_RADII_M["base"],)),
+                T_gb[:3, 3] * (r_base / riser_len),
+                T_gb[:3, 3] * (1.0 - r_base / riser_len),
+                r_base,
             )
         )
-    base_geom = _geom(
-        "base", "cylinder", "robot", pos=_f((0, 0, 0.03)), size=_f((LINK_RADII_M["base"], 0.03))
-    )
+    # The base housing, a disc under the mount: a flat box (box-capsule pairs are analytic).
+    base_geom = _box("base", _tz(0.03), (r_base, r_base, 0.03), group="robot")
     link_geoms = _link_geoms(spec)
     masses = (7.369, 10.45, 4.321, 2.18, 2.033, 0.907)  # UR16e link masses [kg] (URDF)
 

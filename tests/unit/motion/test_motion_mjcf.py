@@ -9,7 +9,7 @@ import pytest
 from rapid.cell.mjcf import JOINT_NAMES, PartGeom, build_cell_mjcf
 from rapid.cell.spec import BatterySpec, CellSpec, ToolSpec
 from rapid.geometry import Pose
-from rapid.kinematics.fk import forward_kinematics
+from rapid.kinematics.fk import fk_tcp, forward_kinematics
 
 FRAMES = ("gantry", "ur_base", "link1", "link2", "link3", "link4", "link5", "link6", "tool0")
 FRAMES += ("tcp", "camera")
@@ -56,9 +56,15 @@ def test_home_is_collision_free_and_pushing_into_the_pack_is_not() -> None:
     d.qpos[:] = spec.q_home()
     mujoco.mj_forward(m, d)
     assert d.ncon == 0, [(m.geom(c.geom1).name, m.geom(c.geom2).name) for c in d.contact]
-    # Raise the pack 0.3 m (its top to 1.16 m): the socket, 1.12 m above the floor, is in it.
+    # Raise the pack so that its top is 3 cm above the socket tip at home.
+    z_top = fk_tcp(spec, spec.q_home())[2, 3] + 0.03
+    z_table = z_top - spec.battery.size_m[2]
     raised = spec.model_copy(
-        update={"battery": BatterySpec(placement=Pose.from_xyz(1.05, 0.0, 1.0), table_height_m=1.0)}
+        update={
+            "battery": BatterySpec(
+                placement=Pose.from_xyz(1.05, 0.0, z_table), table_height_m=z_table
+            )
+        }
     )
     m, d = _model(raised)
     d.qpos[:] = spec.q_home()

@@ -1,0 +1,182 @@
+"""`rapid bench motion`: random start/goal pairs over the battery top, every planner in one run.
+
+Pairs: TCP positions uniform over the pack's footprint (shrunk by `edge_m`), `z_range_m` above its
+top, the socket pointing down within `tilt_deg` and a uniform yaw; the start configuration is the
+best collision-free `GantryIK` solution from home, the goal a pose. A pair whose start or goal has no
+collision-free IK solution is redrawn (the research drew reachable pairs too). Each planner plans
+every pair; reported per planner: success rate, mean / median plan time (planning, timing and the
+final check), mean TCP path length and mean trajectory duration over its successes, beside the
+paper's figures (`PAPER`). The seed fixes the pairs and OMPL's generator.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from rapid.cell.spec import CellSpec
+from rapid.errors import PlanningError
+from rapid.motion.planner import PLANNERS, MotionPlanner
+
+__all__ = ["PlannerRow", "sample_pairs", "run_motion_bench", "PAPER"]
+
+PAPER: dict[str, dict[str, float]] = {
+    "rrt": {"success_rate": 0.994, "mean_s": 0.51, "tcp_path_m": 1.78},
+    "corridor": {"success_rate": 0.934, "mean_s": 47.4, "tcp_path_m": 1.26},
+}
+"""The research cell's figures (FIGURES.md, "Motion planning"; MoveIt, 1000 pairs)."""
+
+
+@dataclass(frozen=True)
+class PlannerRow:
+    planner: str
+    success_rate: float
+    mean_s: float
+    median_s: float
+    tcp_path_m: float
+    duration_s: float
+    solved: int
+    pairs: int
+    fallbacks: int
+
+    def as_json(self) -> dict[str, float | str]:
+        return {
+            "planner": self.planner,
+            "success_rate": self.success_rate,
+            "mean_s": self.mean_s,
+            "median_s": self.median_s,
+            "tcp_path_m": self.tcp_path_m,
+            "duration_s": self.duration_s,
+        }
+
+
+def _down_pose(p: np.ndarray, yaw: float, tilt: float, tilt_dir: float) -> np.ndarray:
+    """TCP pose at `p` with z (approach) down, turned by `yaw` and tilted by `tilt` [rad]."""
+    cz, sz = math.cos(yaw), math.sin(yaw)
+    R = np.array([[cz, sz, 0.0], [sz, -cz, 0.0], [0.0, 0.0, -1.0]])  # z down, x at yaw
+    axis = np.array([math.cos(tilt_dir), math.sin(tilt_dir), 0.0])
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R_tilt = np.eye(3) + math.sin(tilt) * K + (1 - math.cos(tilt)) * K @ K
+    T = np.eye(4)
+    T[:3, :3] = R_tilt @ R
+    T[:3, 3] = p
+    return T
+
+
+def sample_pairs(
+    planner: MotionPlanner,
+    n: int,
+    seed: int,
+    *,
+    z_range_m: tuple[float, float] = (0.05, 0.35),
+    tilt_deg: float = 15.0,
+    edge_m: float = 0.05,
+    max_draws: int = 50,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`n` pairs `(q_start (7,), T_goal (4, 4))` over the battery top, reproducible from `seed`."""
+    spec = planner.spec
+    rng = np.random.default_rng(seed)
+    L, W, H = spec.battery.size_m
+    T_wb = spec.T_world_battery()
+    q_home = spec.q_home()
+
+    def draw() -> np.ndarray:
+        local = np.array(
+            [
+                rng.uniform(-0.5 * L + edge_m, 0.5 * L - edge_m),
+                rng.uniform(-0.5 * W + edge_m, 0.5 * W - edge_m),
+                H + rng.uniform(*z_range_m),
+            ]
+        )
+        p = T_wb[:3, :3] @ local + T_wb[:3, 3]
+        return _down_pose(
+            p,
+            rng.uniform(-math.pi, math.pi),
+            math.radians(tilt_deg) * math.sqrt(rng.uniform()),
+            rng.uniform(-math.pi, math.pi),
+        )
+
+    def reachable(T: np.ndarray, q_ref: np.ndarray) -> np.ndarray | None:
+        if not spec.workspace.contains(T[:3, 3]):
+            return None
+        goals = planner.goal_configurations(q_ref, T)
+        return goals[0] if len(goals) else None
+
+    pairs = []
+    for _ in range(n):
+        for _attempt in range(max_draws):
+            T_s, T_g = draw(), draw()
+            q_s = reachable(T_s, q_home)
+            if q_s is None or reachable(T_g, q_s) is None:
+                continue
+            pairs.append((q_s, T_g))
+            break
+        else:  # pragma: no cover - the cell reaches most of its pack top
+            raise PlanningError(f"no reachable pair in {max_draws} draws")
+    return pairs
+
+
+def run_motion_bench(
+    spec: CellSpec,
+    pairs: int,
+    seed: int,
+    *,
+    planners: tuple[str, ...] = PLANNERS,
+    timeout_s: float = 5.0,
+    progress: Callable[[str, int], None] | None = None,
+) -> tuple[list[PlannerRow], dict]:
+    """Run every planner on the same `pairs` random pairs. Returns rows and details (per-pair
+    successes, the pairs solved by any planner, straight-line coverage of those)."""
+    from rapid.motion.rrt import seed_ompl
+
+    seed_ompl(seed)
+    mp = MotionPlanner(spec)
+    cases = sample_pairs(mp, pairs, seed)
+    solved: dict[str, np.ndarray] = {}
+    rows = []
+    for name in planners:
+        times, lengths, durations, ok = [], [], [], np.zeros(len(cases), dtype=bool)
+        fallbacks = 0
+        for i, (q_s, T_g) in enumerate(cases):
+            try:
+                plan = mp.plan(q_s, T_g, name, timeout_s=timeout_s)
+            except PlanningError:
+                times.append(float("nan"))
+            else:
+                ok[i] = True
+                times.append(plan.plan_time_s)
+                lengths.append(plan.tcp_path_m)
+                durations.append(plan.duration_s)
+                fallbacks += plan.fallback is not None
+            if progress:
+                progress(name, i + 1)
+        solved[name] = ok
+        good = [t for t, s in zip(times, ok, strict=True) if s]
+        rows.append(
+            PlannerRow(
+                planner=name,
+                success_rate=float(ok.mean()) if len(ok) else 0.0,
+                mean_s=statistics.fmean(good) if good else float("nan"),
+                median_s=statistics.median(good) if good else float("nan"),
+                tcp_path_m=statistics.fmean(lengths) if lengths else float("nan"),
+                duration_s=statistics.fmean(durations) if durations else float("nan"),
+                solved=int(ok.sum()),
+                pairs=len(cases),
+                fallbacks=fallbacks,
+            )
+        )
+    any_ok = np.any(np.stack(list(solved.values())), axis=0) if solved else np.zeros(0, bool)
+    details = {
+        "seed": seed,
+        "pairs": len(cases),
+        "solved_by_any": int(any_ok.sum()),
+        "coverage": {
+            name: float(ok[any_ok].mean()) if any_ok.any() else float("nan")
+            for name, ok in solved.items()
+        },
+    }
+    return rows, details
