@@ -52,15 +52,7 @@ def trapezoid_trajectory(
     dq = q1 - q0
     vmax = spec.qd_max * speed_scale
     amax = spec.qdd_max * speed_scale
-    # the slowest joint sets the duration; its profile (scaled) is shared by all joints
-    durations = []
-    for d, v, a in zip(np.abs(dq), vmax, amax, strict=True):
-        if d <= v * v / a:
-            durations.append(2.0 * math.sqrt(d / a))
-        else:
-            durations.append(d / v + v / a)
-    T = max(durations) if durations else 0.0
-    if T <= 0:
+    if not np.any(dq):
         return JointTrajectory(np.array([0.0]), q0[None, :].copy())
     # a normalised trapezoid s(t) in [0, 1] with 1/4 acceleration, 1/2 cruise, 1/4 deceleration
     # (speed 4/3, acceleration 16/3 per T), stretched until it respects every joint's limits
