@@ -7,7 +7,9 @@ coordinates, and the ray through pinhole point (u, v) in the colour optical fram
 ((u - cx) / fx, (v - cy) / fy, 1). Depth is metric along the optical axis, 0 where there is no return.
 
 Robustness: dropouts (0 / non-finite / outside the sensor range) are ignored; the part's depth is the
-median of the central part of the box (the part fills the centre, background fills the corners);
+median over a ring of the box (`ring`, in units of the box's half size: the part's top face fills
+it, the background fills the corners, and the very centre is often a stud standing proud of a nut
+or a socket recess);
 points farther than `max(k * 1.4826 * MAD, min_band_m)` from it are outliers. Multipath ghosts
 (the IR projector's false returns, always too deep) are handled by preferring a depth cluster with
 at least `front_support` of the valid pixels when it lies more than `ghost_gap_m` in front of the
@@ -79,7 +81,7 @@ def lift_detection(
     intrinsics: CameraIntrinsics,
     T_world_camera: np.ndarray,
     *,
-    centre_fraction: float = 0.5,
+    ring: tuple[float, float] = (0.4, 0.8),
     mad_k: float = 3.0,
     min_band_m: float = 0.004,
     min_points: int = 4,
@@ -104,10 +106,11 @@ def lift_detection(
         return None
     # Median depth from the centre of the box (robust to background in the corners).
     cu, cv = (x1 + x2) / 2 - 0.5, (y1 + y2) / 2 - 0.5  # pinhole coordinates of the box centre
-    hw, hh = max((x2 - x1) * centre_fraction / 2, 1.0), max((y2 - y1) * centre_fraction / 2, 1.0)
+    hw, hh = max((x2 - x1) / 2, 1.0), max((y2 - y1) / 2, 1.0)
     uu = np.arange(u0, u1, dtype=np.float64)  # pixel centres
     vv = np.arange(v0, v1, dtype=np.float64)
-    centre = (np.abs(uu - cu)[None, :] <= hw) & (np.abs(vv - cv)[:, None] <= hh) & valid
+    r = np.hypot((uu - cu)[None, :] / hw, (vv - cv)[:, None] / hh)
+    centre = (r >= ring[0]) & (r <= ring[1]) & valid
     ref = patch[centre] if centre.sum() >= min_points else patch[valid]
     z_med = float(np.median(ref))
     # Multipath ghosts report a fastener centimetres too deep; real surfaces are never behind it.

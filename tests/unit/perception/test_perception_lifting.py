@@ -136,3 +136,19 @@ def test_multipath_ghost_over_most_of_the_part_is_ignored() -> None:
     lifted = lift_detection(Detection2D("nut", box, 0.9), depth, K, T)
     assert lifted is not None
     assert np.linalg.norm(lifted.p_world - p_top) < 1.5e-3
+
+
+def test_a_stud_standing_proud_of_a_nut_does_not_lift_the_nut() -> None:
+    """The part frame is the nut's top face; the stud in its middle stands 2 mm higher."""
+    p_top = np.array([0.3, -0.2, 0.868])
+    T = _looking_down(p_top, 0.0, 0.0, dist=0.42)
+    depth, box = _scene(T, p_top, 0.0065, plate_z=0.86)
+    cu, cv = (box[0] + box[2]) / 2 - 0.5, (box[1] + box[3]) / 2 - 0.5
+    r_px = 0.0039 * K.fx / 0.42
+    v, u = np.mgrid[0 : K.height, 0 : K.width]
+    stud = (u - cu) ** 2 + (v - cv) ** 2 <= r_px**2
+    depth[stud] -= 0.002
+    lifted = lift_detection(Detection2D("nut", box, 0.9), depth, K, T)
+    assert lifted is not None
+    assert abs(lifted.p_world[2] - p_top[2]) < 0.5e-3
+    assert np.linalg.norm(lifted.p_world[:2] - p_top[:2]) < 0.5e-3
