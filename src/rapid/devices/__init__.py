@@ -1,6 +1,9 @@
 """rapid.devices: device interfaces (Arm, Gantry, NutRunner, Camera) and the real drivers.
 
-Interfaces live in `rapid.devices.interfaces`; target validation in `rapid.devices.limits`.
+Interfaces live in `rapid.devices.interfaces`; target validation in `rapid.devices.limits`;
+drivers in `gantry` (SocketGantry), `nutrunner` (SocketNutRunner), `ur16e` (UR16eArm, needs the
+`hardware` extra), `realsense` (RealSenseCamera, same); the force-mode routine in `unscrew`;
+`connect_devices(spec)` builds the cell's set from `cell.toml`.
 """
 
 from rapid.devices.interfaces import (
@@ -18,7 +21,16 @@ from rapid.devices.interfaces import (
     RGBDFrame,
 )
 
+
+def connect_devices(spec=None, **kw):
+    """The cell's drivers, connected (see `rapid.devices.factory.connect_devices`)."""
+    from rapid.devices.factory import connect_devices as _connect
+
+    return _connect(spec, **kw)
+
+
 __all__ = [
+    "connect_devices",
     "Arm",
     "Camera",
     "CurrentBuffer",

@@ -69,7 +69,9 @@ class FaultPlan:
         self.fired: list[tuple[FaultKind, str | None]] = []
 
     def add(self, kind: FaultKind | str, command: str | None = None, **kw) -> Fault:
-        fault = Fault(kind, command, **kw)  # type: ignore[arg-type]
+        return self.put(Fault(kind, command, **kw))  # type: ignore[arg-type]
+
+    def put(self, fault: Fault) -> Fault:
         with self._lock:
             self._faults.append(fault)
         return fault
