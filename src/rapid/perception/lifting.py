@@ -28,6 +28,15 @@ from rapid.cell.spec import CameraIntrinsics, CellSpec
 from rapid.errors import ValidationError
 from rapid.perception.detector import Detection2D
 
+PART_HEIGHT_M: dict[str, float] = {
+    "nut": 0.008,
+    "screw": 0.004,
+    "bolt": 0.0095,
+    "interior screw": 0.0035,
+}
+"""How far a part's top face stands above its seat [m] (M8 flange nut, M6 button head, M10 flange
+bolt, M5 pan head); used for the parallax correction. Unlisted labels: 0."""
+
 __all__ = ["Detection3D", "lift_detection", "lift_detections", "deproject", "camera_pose_from_q"]
 
 
@@ -87,6 +96,7 @@ def lift_detection(
     min_points: int = 4,
     front_support: float = 0.10,
     ghost_gap_m: float = 0.012,
+    part_height_m: float | None = None,
     max_sample_points: int = 64,
     rng: np.random.Generator | None = None,
 ) -> Detection3D | None:
@@ -137,8 +147,15 @@ def lift_detection(
     pts_cam = deproject(uu[ui], vv[vi], patch[vi, ui], K)
     T = np.asarray(T_world_camera, float)
     pts_world = pts_cam @ T[:3, :3].T + T[:3, 3]
-    p_cam = deproject(np.array([cu]), np.array([cv]), np.array([z_med]), K)[0]
+    # Parallax: seen obliquely, a part's box also spans its near side, so the box centre is the
+    # image of its axis at mid-height, not of its top face. Intersect the centre ray there and
+    # step up to the top face (parts stand on a surface whose normal is world z).
+    h = float(part_height_m if part_height_m is not None else PART_HEIGHT_M.get(det.label, 0.0))
+    down_depth = -float(T[2, 2])  # depth change per metre moved down in `world`
+    z_mid = z_med + 0.5 * h * down_depth
+    p_cam = deproject(np.array([cu]), np.array([cv]), np.array([z_mid]), K)[0]
     p_world = T[:3, :3] @ p_cam + T[:3, 3]
+    p_world[2] += 0.5 * h
     lo = np.percentile(pts_world, 2, axis=0)
     hi = np.percentile(pts_world, 98, axis=0)
     lo = np.minimum(lo, p_world)

@@ -68,9 +68,9 @@ def test_lifts_block_top_centre_within_a_millimetre(tilt: float, yaw: float) -> 
     p_top = np.array([1.02, -0.31, 0.868])
     T = _looking_down(p_top, tilt, yaw)
     depth, box = _scene(T, p_top, 0.008, plate_z=0.86)
-    det = lift_detection(Detection2D("nut", box, 0.9), depth, K, T)
+    det = lift_detection(Detection2D("nut", box, 0.9), depth, K, T, part_height_m=0.0)
     assert det is not None and det.label == "nut" and det.score == 0.9
-    # the centroid is on the block's top face, over its centre
+    # the centroid is on the block's top face, over its centre (a flat face: no parallax term)
     assert np.linalg.norm(det.p_world - p_top) < 1.0e-3
     assert np.all(det.aabb_min <= det.p_world) and np.all(det.p_world <= det.aabb_max)
     assert np.all(det.aabb_max - det.aabb_min < 0.03)
@@ -81,14 +81,14 @@ def test_robust_to_dropouts_and_spikes() -> None:
     p_top = np.array([0.5, 0.2, 0.80])
     T = _looking_down(p_top, 10.0, 45.0, dist=0.5)
     depth, box = _scene(T, p_top, 0.006, plate_z=0.79)
-    clean = lift_detection(Detection2D("screw", box, 0.8), depth, K, T)
+    clean = lift_detection(Detection2D("screw", box, 0.8), depth, K, T, part_height_m=0.0)
     noisy = depth.copy()
     x1, y1, x2, y2 = (int(c) for c in box)
     patch = noisy[y1:y2, x1:x2]
     patch[rng.random(patch.shape) < 0.4] = 0.0  # 40 % dropouts
     spikes = rng.random(patch.shape) < 0.05
     patch[spikes] = rng.uniform(0.3, 2.5, spikes.sum())  # ghosts at random depths
-    lifted = lift_detection(Detection2D("screw", box, 0.8), noisy, K, T)
+    lifted = lift_detection(Detection2D("screw", box, 0.8), noisy, K, T, part_height_m=0.0)
     assert clean is not None and lifted is not None
     assert np.linalg.norm(lifted.p_world - p_top) < 1.5e-3
     assert lifted.n_points < clean.n_points
@@ -133,7 +133,7 @@ def test_multipath_ghost_over_most_of_the_part_is_ignored() -> None:
     region = depth[y1 - 4 : y2 + 4, x1 - 4 : x2 + 4]
     hit = rng.random(region.shape) < 0.8
     region[hit] += 0.03
-    lifted = lift_detection(Detection2D("nut", box, 0.9), depth, K, T)
+    lifted = lift_detection(Detection2D("nut", box, 0.9), depth, K, T, part_height_m=0.0)
     assert lifted is not None
     assert np.linalg.norm(lifted.p_world - p_top) < 1.5e-3
 
@@ -148,7 +148,7 @@ def test_a_stud_standing_proud_of_a_nut_does_not_lift_the_nut() -> None:
     v, u = np.mgrid[0 : K.height, 0 : K.width]
     stud = (u - cu) ** 2 + (v - cv) ** 2 <= r_px**2
     depth[stud] -= 0.002
-    lifted = lift_detection(Detection2D("nut", box, 0.9), depth, K, T)
+    lifted = lift_detection(Detection2D("nut", box, 0.9), depth, K, T, part_height_m=0.0)
     assert lifted is not None
     assert abs(lifted.p_world[2] - p_top[2]) < 0.5e-3
     assert np.linalg.norm(lifted.p_world[:2] - p_top[:2]) < 0.5e-3
