@@ -240,36 +240,33 @@ class URAnalyticIK:
         else:
             Rt = R.reshape(n, 9).T[:, :, None]  # (9, N, 1): broadcasts against (N, 2)
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = Rt
-        px, py, pz = p[:, 0:1], p[:, 1:2], p[:, 2:3]  # (N, 1)
         sgn = _SIGN
-        # 1. shoulder (N, 2)
-        wx = px - d6 * r02
-        wy = py - d6 * r12
-        wz = pz - d6 * r22
+        # 1. shoulder (N, 2): wrist centre w = p - d6 z6
+        w = p - d6 * R[:, 2] if R.ndim == 2 else p - d6 * R[:, :, 2]
+        wx, wy, wz = w[:, 0:1], w[:, 1:2], w[:, 2:3]  # (N, 1)
         disc = wx * wx + wy * wy - d4 * d4
         ok_s = disc >= tol * tol  # (N, 1)
-        sq = np.sqrt(np.maximum(disc, 0.0))
-        t1 = np.arctan2(wy, wx) + np.arctan2(d4, sq * sgn)
+        r1x = np.sqrt(np.maximum(disc, 0.0)) * sgn  # x1 . w for the two shoulder roots
+        t1 = np.arctan2(wy, wx) + np.arctan2(d4, r1x)
         c1, s1 = np.cos(t1), np.sin(t1)
         # 2. wrist: u = R^T z1 = (s5 c6, -s5 s6, c5); first root s5 > 0
         ux = r00 * s1 - r10 * c1
         uy = r01 * s1 - r11 * c1
         c5 = r02 * s1 - r12 * c1
-        s5 = np.sqrt(ux * ux + uy * uy)
+        s5 = np.hypot(ux, uy)
         ok_w = s5 >= tol  # (N, 2)
         t5 = np.arctan2(s5, c5)
         t6 = np.arctan2(-uy, ux)
         c6, s6 = np.cos(t6), np.sin(t6)
-        # second wrist root flips s5, c6, s6: p04 = p05 +/- d5 a, x4 = +/-(c5 b - s5 z6)
-        ax = s6 * r00 + c6 * r01
-        ay = s6 * r10 + c6 * r11
+        # second wrist root flips s5, c6, s6: p04 = w +/- d5 (s6 x6 + c6 y6),
+        # x4 = +/-(c5 (c6 x6 - s6 y6) - s5 z6); e = x1 . (x6, y6, z6)
+        e0 = c1 * r00 + s1 * r10
+        e1 = c1 * r01 + s1 * r11
+        e2 = c1 * r02 + s1 * r12
+        Xd = s6 * e0 + c6 * e1
         az = s6 * r20 + c6 * r21
-        bx = c5 * (c6 * r00 - s6 * r01) - s5 * r02
-        by = c5 * (c6 * r10 - s6 * r11) - s5 * r12
-        bz = c5 * (c6 * r20 - s6 * r21) - s5 * r22
-        t234 = np.arctan2(bz, c1 * bx + s1 * by)
-        X0 = c1 * wx + s1 * wy
-        Xd = c1 * ax + s1 * ay
+        t234 = np.arctan2(c5 * (c6 * r20 - s6 * r21) - s5 * r22, c5 * (c6 * e0 - s6 * e1) - s5 * e2)
+        X0 = r1x
         dd = d5 * sgn  # (2,)
         X = X0[..., None] + Xd[..., None] * dd  # (N, 2, 2)
         Y = (wz - d1)[..., None] + az[..., None] * dd
