@@ -39,7 +39,24 @@ class Cell:
     clock: CellClock = field(default_factory=CellClock)
     extras: dict[str, Any] = field(default_factory=dict)
     closers: list = field(default_factory=list)
+    roi_camera: Camera | None = None
+    tickers: list = field(default_factory=list)
     _ik: Any = None
+
+    @property
+    def simulated(self) -> bool:
+        return self.clock.simulated
+
+    def wait(self, seconds: float, what: str = "unscrew") -> None:
+        """Let `seconds` of cell time pass: simulated devices advance, real ones are waited for."""
+        if self.clock.simulated:
+            for tick in self.tickers:
+                tick(seconds)
+        else:
+            import time
+
+            time.sleep(seconds)
+        self.clock.add(seconds, what)
 
     def connect(self) -> Cell:
         for d in (self.arm, self.nutrunner, self.camera):
@@ -58,7 +75,7 @@ class Cell:
 
     def close(self) -> None:
         self.halt()
-        for d in (self.camera, self.nutrunner, self.arm):
+        for d in (self.roi_camera, self.camera, self.nutrunner, self.arm):
             if d is not None:
                 with contextlib.suppress(Exception):
                     d.disconnect()

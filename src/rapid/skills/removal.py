@@ -1,0 +1,464 @@
+"""Fastener removal: the paper's three strategies, retries from the current signature, escalation.
+
+Each attempt: a task pose (taught, from the scan's memory centroid, or refined by visual
+servoing), a joint move to 5 cm above, a straight line to 1 cm above, force mode at the spec's
+contact force (10 N) down onto the head, the nut-runner loosening while the arm follows the
+fastener up, stop, straight retract. The outcome is judged from the current profile
+(`rapid.skills.unscrew`) and, when it says removed, from a post-check: the wrist camera looks
+again and the head is gone. Only then does the store accept the removal (evidence); otherwise the
+attempt is recorded as failed with its signature.
+
+`servo_retry` adds, per part, retries driven by the signature (no engagement -> re-servo, then a
+small spiral of offsets; cam-out -> re-servo; stall -> reset and one retry) and escalation
+vision -> servo -> spiral -> ask a human, up to `RetryPolicy.max_attempts`.
+
+Task-pose orientation (the paper's rule) from the centroid C = (x, y, z) expressed in the arm's
+base frame at the gantry position nearest to it: z = (0, 0, -1) (socket down), y = normalise(-x, -y,
+0), x = y x z. Frames: `world` unless named; units SI.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rapid.devices.interfaces import Direction
+from rapid.errors import DeviceError, KinematicsError, RapidError, WorkspaceViolation
+from rapid.geometry import invert
+from rapid.plan.models import PartSource
+from rapid.skills.control import StopRequested
+from rapid.skills.detect import MetalHeadDetector
+from rapid.skills.results import AttemptRecord, RemovalOutcome, Signature, Strategy
+from rapid.skills.unscrew import UnscrewParams, judge_current
+from rapid.store.evidence import Evidence, PostCheck, SensorKind
+
+__all__ = ["RemovalSkills", "RetryPolicy", "ApproachParams", "task_pose", "ServoParams"]
+
+
+@dataclass(frozen=True)
+class ApproachParams:
+    """hover_m: transfer height above the head; above_m: the paper's 1 cm; approach / retract
+    speeds [m/s]; travel_m: force-mode window below `above_m`."""
+
+    hover_m: float = 0.05
+    above_m: float = 0.01
+    approach_speed_m_s: float = 0.10
+    retract_speed_m_s: float = 0.25
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """Translation-only IBVS: gain lambda, convergence [px], iteration cap, the servo standoff
+    (camera depth to the head) [m], the frame period [s], and how far from the ROI centre a
+    detection may be to count as the target [px]."""
+
+    gain: float = 0.8
+    tol_px: float = 0.7
+    max_iterations: int = 8
+    standoff_m: float = 0.30
+    frame_s: float = 1.0 / 30.0
+    gate_px: float = 40.0
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """max_attempts per part; spiral_m: offsets tried around the estimate after a miss [m]."""
+
+    max_attempts: int = 7
+    spiral_m: tuple[float, ...] = (0.0015, 0.0015, 0.0015, 0.003, 0.003, 0.003)
+    ask_human: bool = True
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-9 else v
+
+
+def task_pose(spec, p_world: np.ndarray, q_now: np.ndarray | None = None) -> np.ndarray:
+    """The task pose `T_world_tcp` for a fastener centroid (the paper's orientation rule)."""
+    p = np.asarray(p_world, dtype=float)
+    q0 = float(np.clip(p[0] - spec.gantry.origin.position.x, 0.0, spec.gantry.travel_m))
+    T_wb = spec.T_world_gantry(q0) @ spec.T_gantry_urbase()
+    c = (invert(T_wb) @ np.append(p, 1.0))[:3]
+    y = _normalise(np.array([-c[0], -c[1], 0.0]))
+    if float(np.linalg.norm(y)) < 0.5:
+        y = np.array([0.0, 1.0, 0.0])
+    # the rule is stated in the base frame (its z points down here): map it to world
+    R_wb = T_wb[:3, :3]
+    y_w = _normalise(R_wb @ y)
+    y_w[2] = 0.0
+    y_w = _normalise(y_w)
+    z_w = np.array([0.0, 0.0, -1.0])
+    x_w = np.cross(y_w, z_w)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x_w, y_w, z_w, p
+    return T
+
+
+def _yawed(T: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    out = T.copy()
+    out[:3, :3] = T[:3, :3] @ Rz
+    return out
+
+
+@dataclass
+class _Target:
+    part_id: str
+    p_world: np.ndarray | None
+    source: str
+    reference_area_px: float | None = None
+    servoed: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+class RemovalSkills:
+    """The removal skills of a `CellSession` (`session.skills()`)."""
+
+    def __init__(self, session, *, retry: RetryPolicy | None = None) -> None:
+        self.session = session
+        self.spec = session.spec
+        self.cell = session.cell
+        self.store = session.store
+        self.approach = ApproachParams()
+        self.servo_params = ServoParams()
+        self.unscrew_params = UnscrewParams()
+        self.retry = retry or RetryPolicy()
+        self.detector = MetalHeadDetector()
+        self.T_world_battery = self.spec.T_world_battery()
+
+    # ---- many ---------------------------------------------------------------------------------
+    def remove_many(
+        self, part_ids: list[str], strategy: Strategy, *, order: bool = True
+    ) -> list[RemovalOutcome]:
+        ids = list(dict.fromkeys(part_ids))
+        if order and len(ids) > 1:
+            ids = self.tsp_order(ids)
+        out = []
+        for pid in ids:
+            self.session.control.checkpoint()
+            out.append(self.remove_one(pid, strategy))
+        return out
+
+    def tsp_order(self, ids: list[str]) -> list[str]:
+        """Visit order of `ids` (LKH over their positions from the robot's TCP)."""
+        from rapid.sequencing.order import order_tasks
+
+        pts, have, rest = [], [], []
+        for pid in ids:
+            p = self._estimate(pid)
+            if p is None:
+                rest.append(pid)
+            else:
+                pts.append(p)
+                have.append(pid)
+        if len(have) < 2:
+            return have + rest
+        depot = self.cell.arm.T_world_tcp()[:3, 3]
+        res = order_tasks(np.array(pts), depot, spec=self.spec)
+        return [have[i] for i in res.order] + rest
+
+    def _estimate(self, part_id: str) -> np.ndarray | None:
+        sp = self.store.part(part_id, self.session.plan_id)
+        if sp.pose is None:
+            return None
+        return (self.T_world_battery @ sp.pose.matrix())[:3, 3]
+
+    # ---- one ----------------------------------------------------------------------------------
+    def remove_one(self, part_id: str, strategy: Strategy | str) -> RemovalOutcome:
+        """Remove one part with `strategy`; the store records every try and the verdict."""
+        strategy = Strategy(strategy)
+        store, run = self.store, self.session.run_id
+        plan_id = self.session.plan_id
+        sp = store.part(part_id, plan_id)
+        if sp.state.value == "removed":
+            return RemovalOutcome(part_id, True, "removed", strategy.value, Signature.REMOVED,
+                                  reason="already removed (confirmed earlier)")  # fmt: skip
+        t0 = self.cell.clock.now()
+        target = self._initial_target(part_id, strategy)
+        attempts: list[AttemptRecord] = []
+        if target.p_world is None:
+            rec = AttemptRecord(strategy.value, Signature.NOT_FOUND, detail=target.notes[-1])
+            return self._give_up(part_id, strategy, [rec], t0, handed=False)
+        plan = self._plan_for(strategy)
+        for k, step in enumerate(plan):
+            self.session.control.checkpoint()
+            if k > 0 and attempts and attempts[-1].signature == Signature.STALL:
+                step = "repeat"
+            store.begin_attempt(part_id, plan_id=plan_id, run_id=run, actor="skill",
+                                data={"strategy": strategy.value, "step": step})  # fmt: skip
+            try:
+                rec, evidence = self._attempt(target, step, k)
+            except StopRequested:
+                store.record_outcome(part_id, "pending", reason="run stopped mid-attempt",
+                                     plan_id=plan_id, run_id=run, actor="skill")  # fmt: skip
+                raise
+            except (RapidError, DeviceError) as exc:
+                rec, evidence = AttemptRecord(step, Signature.NOT_FOUND, detail=str(exc)), None
+                self._safe_retract()
+            attempts.append(rec)
+            if evidence is not None:
+                sp = store.mark_removed(part_id, evidence, plan_id=plan_id, run_id=run,
+                                        actor="skill")  # fmt: skip
+                return RemovalOutcome(part_id, True, sp.state.value, strategy.value,
+                                      Signature.REMOVED, tuple(attempts), evidence,
+                                      sim_time_s=self.cell.clock.now() - t0)  # fmt: skip
+            last = k == len(plan) - 1 or rec.signature == Signature.STALL and k >= 1
+            store.record_outcome(part_id, "failed", reason=f"{rec.signature.value}: {rec.detail}"[:500],
+                                 plan_id=plan_id, run_id=run, actor="skill",
+                                 data={"signature": rec.signature.value, "strategy": rec.strategy})  # fmt: skip
+            if last:
+                break
+        handed = strategy == Strategy.SERVO_RETRY and self.retry.ask_human
+        return self._give_up(part_id, strategy, attempts, t0, handed=handed)
+
+    def _plan_for(self, strategy: Strategy) -> list[str]:
+        if strategy == Strategy.TAUGHT:
+            return ["taught"]
+        if strategy == Strategy.VISION:
+            return ["vision"]
+        if strategy == Strategy.SERVO:
+            return ["servo"]
+        n = self.retry.max_attempts
+        base = ["servo", "reservo"] + [f"spiral{i}" for i in range(len(self.retry.spiral_m))]
+        return base[:n]
+
+    def _give_up(self, part_id, strategy, attempts, t0, *, handed: bool) -> RemovalOutcome:
+        store, run, plan_id = self.store, self.session.run_id, self.session.plan_id
+        sig = attempts[-1].signature if attempts else Signature.NOT_FOUND
+        state = store.part(part_id, plan_id).state.value
+        if handed:
+            store.record_outcome(part_id, "needs_human", plan_id=plan_id, run_id=run, actor="skill",
+                                 reason=f"{len(attempts)} attempts failed ({sig.value}); handed to the operator")  # fmt: skip
+            state = "needs_human"
+        return RemovalOutcome(part_id, False, state, strategy.value, sig, tuple(attempts),
+                              reason=attempts[-1].detail if attempts else "",
+                              handed_to_operator=handed, sim_time_s=self.cell.clock.now() - t0)  # fmt: skip
+
+    # ---- targets ------------------------------------------------------------------------------
+    def _initial_target(self, part_id: str, strategy: Strategy) -> _Target:
+        sp = self.store.part(part_id, self.session.plan_id)
+        src = sp.part.source
+        if strategy == Strategy.TAUGHT:
+            if sp.pose is None or src != PartSource.TAUGHT:
+                return _Target(part_id, None, src.value, notes=["no taught pose: run rapid teach"])
+        elif sp.pose is None or (
+            src != PartSource.VISION
+            and not (strategy == Strategy.SERVO_RETRY and src == PartSource.TEMPLATE)
+        ):
+            return _Target(part_id, None, src.value, notes=["not registered by a scan"])
+        return _Target(part_id, self._estimate(part_id), src.value)
+
+    # ---- one attempt --------------------------------------------------------------------------
+    def _attempt(self, target: _Target, step: str, k: int) -> tuple[AttemptRecord, Evidence | None]:
+        clock = self.cell.clock
+        t0 = clock.now()
+        p0 = target.p_world.copy()
+        detail = ""
+        if step in ("servo", "reservo") and self.cell.roi_camera is not None:
+            ok, p_new, why = self.visual_servo(target)
+            if not ok:
+                if step == "servo" and not target.servoed:
+                    detail = f"servo: {why}; approach from the scan's estimate"
+                else:
+                    return AttemptRecord(step, Signature.NOT_FOUND, sim_time_s=clock.now() - t0,
+                                         detail=f"servo: {why}"), None  # fmt: skip
+            else:
+                target.p_world = p_new
+                target.servoed = True
+        p = target.p_world.copy()
+        if step.startswith("spiral"):
+            i = int(step[6:])
+            r = self.retry.spiral_m[i]
+            ang = 2 * math.pi * (i % 3) / 3 + (math.pi / 3 if r > 0.002 else 0.0)
+            p = p + r * np.array([math.cos(ang), math.sin(ang), 0.0])
+        T_task = task_pose(self.spec, p)
+        rec = self._unscrew_at(target, T_task, step)
+        moved = float(np.linalg.norm((p - p0)[:2]))
+        rec = AttemptRecord(rec[0].strategy, rec[0].signature, rec[0].peak_a, rec[0].duration_s,
+                            clock.now() - t0, (detail + " " + rec[0].detail).strip(), moved), rec[1]  # fmt: skip
+        return rec
+
+    def _solve_task(self, T_task: np.ndarray, lift_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """A reachable yaw of the task pose lifted by `lift_m`: (T, q)."""
+        err: Exception | None = None
+        for yaw in (0.0, math.pi, math.pi / 2, -math.pi / 2):
+            T = _yawed(T_task, yaw)
+            T[:3, 3] = T_task[:3, 3] - lift_m * T[:3, 2]
+            try:
+                return T, self.cell.solve(T)
+            except (KinematicsError, WorkspaceViolation) as exc:
+                err = exc
+        raise err  # type: ignore[misc]
+
+    def _unscrew_at(self, target: _Target, T_task: np.ndarray, step: str):
+        a, cell, arm, nut = self.approach, self.cell, self.cell.arm, self.cell.nutrunner
+        T_hover, q_hover = self._solve_task(T_task, a.hover_m)
+        cell.move_to_joints(q_hover)
+        T_above = T_hover.copy()
+        T_above[:3, 3] = T_hover[:3, 3] + (a.hover_m - a.above_m) * T_hover[:3, 2]
+        cell.move_linear(T_above, a.approach_speed_m_s)
+        self.session.control.checkpoint()
+        t_arm = getattr(arm, "motion_time_s", None)
+        arm.start_force_mode(self.spec.safety.contact_force_n)
+        if t_arm is not None:
+            cell.clock.add(arm.motion_time_s - t_arm, "motion")
+        nut.clear_current()
+        p = self.unscrew_params
+        verdict = None
+        try:
+            nut.run(Direction.loosen(), duty=p.duty)
+            t_start = None
+            while True:
+                cell.wait(p.chunk_s, "unscrew")
+                status = nut.status()
+                trace = nut.current()
+                if len(trace) == 0:
+                    continue
+                if t_start is None:  # the stream's clock: its first sample after the start
+                    t_start = float(trace.t_s[0])
+                verdict = judge_current(trace, t_start, p, fault=status.fault)
+                if verdict.done:
+                    break
+        finally:
+            try:
+                nut.stop()
+            finally:
+                arm.stop_force_mode()
+        if nut.status().fault:
+            reset = getattr(nut, "reset", None)
+            if reset is not None:
+                reset()
+        T_up = arm.T_world_tcp()
+        T_up[:3, 3] -= a.hover_m * T_up[:3, 2]
+        cell.move_linear(T_up, a.retract_speed_m_s)
+        prof = verdict.profile
+        sig = verdict.signature
+        detail = f"loaded {verdict.loaded_s:.2f} s, peak {prof.peak_a:.1f} A"
+        rec = AttemptRecord(step, sig, prof.peak_a, prof.duration_s, detail=detail)
+        if sig != Signature.REMOVED:
+            return rec, None
+        gone, score, why = self.post_check(target)
+        if not gone:
+            return AttemptRecord(step, Signature.STILL_THERE, prof.peak_a, prof.duration_s,
+                                 detail=f"{detail}; post-check: {why}"), None  # fmt: skip
+        ev = Evidence(
+            sensor=SensorKind.NUTRUNNER_CURRENT,
+            skill=f"remove_fastener/{step}",
+            current_profile=prof,
+            post_check=PostCheck(method=SensorKind.CAMERA, passed=True, score=score, detail=why),
+            notes=detail,
+        )
+        return rec, ev
+
+    def _safe_retract(self) -> None:
+        try:
+            arm = self.cell.arm
+            if getattr(arm, "in_force_mode", False):
+                arm.stop_force_mode()
+            self.cell.nutrunner.stop()
+            T = arm.T_world_tcp()
+            T[:3, 3] -= self.approach.hover_m * T[:3, 2]
+            self.cell.move_linear(T, self.approach.retract_speed_m_s)
+        except (RapidError, DeviceError):
+            pass
+
+    # ---- vision -------------------------------------------------------------------------------
+    def _camera_view_pose(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """TCP pose that puts the camera's optical axis through `p_world` at the standoff."""
+        T_tcp_cam = invert(self.spec.T_tool0_tcp()) @ self.spec.T_tool0_camera()
+        T_task = task_pose(self.spec, p_world)
+        err: Exception | None = None
+        for yaw in (0.0, math.pi, math.pi / 2, -math.pi / 2):
+            T_t = _yawed(T_task, yaw)
+            R_wc = T_t[:3, :3] @ T_tcp_cam[:3, :3]
+            T_wc = np.eye(4)
+            T_wc[:3, :3] = R_wc
+            T_wc[:3, 3] = p_world - R_wc[:, 2] * self.servo_params.standoff_m
+            T_wt = T_wc @ invert(T_tcp_cam)
+            try:
+                return T_wt, self.cell.solve(T_wt)
+            except (KinematicsError, WorkspaceViolation) as exc:
+                err = exc
+        raise err  # type: ignore[misc]
+
+    def _look(self, gate_px: float | None = None):
+        """Capture the ROI camera; the detection nearest the optical axis (or None) and the frame."""
+        cam = self.cell.roi_camera
+        frame = cam.capture()
+        self.cell.clock.add(self.servo_params.frame_s, "camera")
+        K = frame.intrinsics
+        dets = self.detector.detect(frame.color)
+        gate = self.servo_params.gate_px if gate_px is None else gate_px
+        best, best_d = None, math.inf
+        for d in dets:
+            u = 0.5 * (d.box_xyxy[0] + d.box_xyxy[2]) - 0.5
+            v = 0.5 * (d.box_xyxy[1] + d.box_xyxy[3]) - 0.5
+            dist = math.hypot(u - K.cx, v - K.cy)
+            if dist < gate and dist < best_d:
+                best, best_d = (d, u, v), dist
+        return best, frame
+
+    @staticmethod
+    def _area(det) -> float:
+        b = det.box_xyxy
+        return float((b[2] - b[0]) * (b[3] - b[1]))
+
+    def visual_servo(self, target: _Target) -> tuple[bool, np.ndarray | None, str]:
+        """Translation-only IBVS onto the target (the paper's law): returns (converged, the
+        refined head position in `world`, why not)."""
+        sp = self.servo_params
+        cell = self.cell
+        _, q = self._camera_view_pose(target.p_world)
+        cell.move_to_joints(q)
+        for it in range(sp.max_iterations):
+            self.session.control.checkpoint()
+            found, frame = self._look()
+            if found is None:
+                return False, None, f"target lost at iteration {it}"
+            det, u, v = found
+            K = frame.intrinsics
+            x, y = (u - K.cx) / K.fx, (v - K.cy) / K.fy
+            b = det.box_xyxy.astype(int)
+            patch = frame.depth_m[max(b[1], 0) : b[3], max(b[0], 0) : b[2]]
+            z = patch[patch > 0]
+            if z.size < 3:
+                return False, None, "no depth on the target"
+            Z = float(np.median(z))
+            e = np.array([x, y])
+            T_wc = frame.T_world_camera
+            p_head = T_wc[:3, :3] @ np.array([x * Z, y * Z, Z]) + T_wc[:3, 3]
+            target.reference_area_px = self._area(det) * (Z / sp.standoff_m) ** 2
+            if float(np.linalg.norm(e)) * K.fx <= sp.tol_px:
+                return True, p_head, ""
+            L = np.array([[-1.0 / Z, 0.0, x / Z], [0.0, -1.0 / Z, y / Z]])
+            v_cam = -sp.gain * (np.linalg.pinv(L) @ e)
+            T = cell.arm.T_world_tcp()
+            T[:3, 3] += T_wc[:3, :3] @ v_cam
+            cell.move_linear(T, 0.1)
+        return True, p_head, "iteration cap"
+
+    def post_check(self, target: _Target) -> tuple[bool, float, str]:
+        """Look at where the head was: gone when no head-sized blob is near the optical axis."""
+        if self.cell.roi_camera is None:
+            return True, 0.0, "no camera: current profile only"
+        try:
+            _, q = self._camera_view_pose(target.p_world)
+            self.cell.move_to_joints(q)
+        except (KinematicsError, WorkspaceViolation) as exc:
+            return False, 0.0, f"cannot look: {exc}"
+        found, frame = self._look(gate_px=25.0)
+        if found is None:
+            return True, 1.0, "no fastener head in view where it was"
+        det = found[0]
+        ref = target.reference_area_px
+        K = frame.intrinsics
+        head_px = (math.pi * (0.0045 * K.fx / self.servo_params.standoff_m) ** 2) * 4 / math.pi
+        thr = 0.5 * ref if ref else head_px
+        area = self._area(det)
+        if area < thr:
+            return True, float(min(1.0, 1 - area / thr)), f"only a {area:.0f} px blob left (stud)"
+        return False, 0.0, f"a {area:.0f} px head is still there"
