@@ -119,7 +119,7 @@ def train_and_export(
         hsv_h=0.015,
         hsv_s=0.5,
         hsv_v=0.4,
-        pretrained=False,
+        pretrained=bool(weights),  # False would rebuild the net and drop the loaded weights
         verbose=True,
     )
     if hours:
