@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "rapid.twin.cli",
     "rapid.demo",
     "rapid.perception.cli",
+    "rapid.skills.cli",
 )
 # Modules with `register_bench(bench_subparsers)`.
 BENCH_MODULES: tuple[str, ...] = (
@@ -32,6 +33,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "rapid.motion.cli",
     "rapid.sequencing.cli",
     "rapid.perception.cli",
+    "rapid.skills.cli",
 )
 
 
