@@ -1,0 +1,233 @@
+"""The executor: runs a plan step by step on a `CellSession`, resumable after a crash.
+
+    report = Executor(session, strategy=Strategy.SERVO_RETRY, steps=["s01", "s02"]).run()
+
+Steps run in plan order; inside a robot step the parts go in TSP order (`order_tasks`), each
+through the removal skills, every outcome recorded in the store with its evidence. A step with a
+high-voltage hazard does not start until the operator confirms; a human-only step becomes a request
+to the operator, and its parts are recorded removed only by the operator's confirmation (a logged
+override naming them). Parts the skills hand over are requested from the operator one by one.
+
+Resuming: `run()` first recovers the store (`Store.recover_interrupted`: an attempt cut short goes
+back to pending, a run left running becomes interrupted), then skips every part already removed, so
+a confirmed removal is never attempted again and no record is lost. Pause / resume / stop go
+through `session.control` (the progress bar shows the state).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rapid.plan.models import Actor, Hazard
+from rapid.skills.control import StopRequested
+from rapid.skills.results import RemovalOutcome, Strategy
+
+__all__ = ["Executor", "ExecutionReport", "StepReport"]
+
+
+@dataclass
+class StepReport:
+    step_id: str
+    name: str
+    status: str  # done | skipped | declined | stopped | partial
+    removed_by_robot: list[str] = field(default_factory=list)
+    handed_to_operator: list[str] = field(default_factory=list)
+    removed_by_operator: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    already_removed: list[str] = field(default_factory=list)
+    sim_time_s: float = 0.0
+    manual_time_s: float | None = None
+
+
+@dataclass
+class ExecutionReport:
+    run_id: int
+    status: str
+    steps: list[StepReport] = field(default_factory=list)
+    outcomes: list[RemovalOutcome] = field(default_factory=list)
+    recovered: list[str] = field(default_factory=list)
+    sim_time_s: float = 0.0
+    scan: dict | None = None
+
+    def as_dict(self) -> dict:
+        return {
+            "run_id": self.run_id,
+            "status": self.status,
+            "sim_time_s": round(self.sim_time_s, 2),
+            "recovered_after_crash": self.recovered,
+            "scan": self.scan,
+            "steps": [s.__dict__ for s in self.steps],
+            "outcomes": [o.as_dict() for o in self.outcomes],
+        }
+
+
+class Executor:
+    """Runs `steps` (default: all) of the session's plan with `strategy`.
+
+    scan: scan before a vision-based step when some of its fasteners lack a vision pose.
+    progress: show a progress bar (rich) on the terminal.
+    """
+
+    def __init__(
+        self,
+        session,
+        *,
+        strategy: Strategy | str = Strategy.SERVO_RETRY,
+        steps: list[str] | None = None,
+        scan: bool = True,
+        progress: bool = True,
+        max_parts: int | None = None,
+    ) -> None:
+        self.session = session
+        self.strategy = Strategy(strategy)
+        self.steps = steps
+        self.scan = scan
+        self.progress = progress
+        self.max_parts = max_parts
+
+    def run(self) -> ExecutionReport:
+        s = self.session
+        store = s.store
+        pid = s._pid()
+        recovered = store.recover_interrupted(pid, actor="executor")
+        plan = store.export_plan(pid)
+        steps = [st for st in plan.steps if self.steps is None or st.id in self.steps]
+        run_id = store.start_run(pid, actor="executor", meta={"strategy": self.strategy.value,
+                                 "steps": [st.id for st in steps], "resumed": recovered})  # fmt: skip
+        s.run_id = run_id
+        s.control.reset()
+        report = ExecutionReport(run_id, "running", recovered=recovered)
+        t0 = s.cell.clock.now()
+        status = "completed"
+        try:
+            for st in steps:
+                s.control.checkpoint()
+                report.steps.append(self._step(st, report))
+                if report.steps[-1].status == "declined":
+                    status = "stopped"
+                    break
+        except StopRequested:
+            status = "stopped"
+        finally:
+            report.sim_time_s = s.cell.clock.now() - t0
+            report.status = status
+            store.end_run(run_id, status, actor="executor",
+                          data={"sim_time_s": round(report.sim_time_s, 2)})  # fmt: skip
+        return report
+
+    # ---- one step -----------------------------------------------------------------------------
+    def _step(self, st, report: ExecutionReport) -> StepReport:
+        s = self.session
+        store = s.store
+        parts = store.parts(s.plan_id, step=st.id)
+        rep = StepReport(st.id, st.name, "done", manual_time_s=getattr(st, "manual_time_s", None))
+        rep.already_removed = [p.id for p in parts if p.state.value == "removed"]
+        todo = [p for p in parts if p.state.value not in ("removed", "skipped")]
+        if self.max_parts is not None:
+            todo = todo[: self.max_parts]
+        if not todo:
+            rep.status = "skipped"
+            return rep
+        t0 = s.cell.clock.now()
+        if Hazard.HIGH_VOLTAGE in st.hazards:
+            ok = s.operator.confirm(
+                f"step {st.id} ({st.name}) is HIGH VOLTAGE: confirm the pack is isolated and "
+                "PPE is on (yes/no)"
+            )
+            store.append_event("operator.confirmation", {"step": st.id, "hazard": "high_voltage",
+                               "confirmed": ok}, plan_id=s.plan_id, run_id=s.run_id,
+                               actor=s.operator.name)  # fmt: skip
+            if not ok:
+                rep.status = "declined"
+                return rep
+        if st.actor == Actor.HUMAN or not any(p.part.is_fastener for p in todo):
+            self._human_step(st, todo, rep)
+        else:
+            fasteners = [p for p in todo if p.part.is_fastener]
+            others = [p for p in todo if not p.part.is_fastener]
+            if self.scan and self.strategy != Strategy.TAUGHT:
+                need = [p for p in fasteners if p.part.source.value != "vision"]
+                if need:
+                    res = s.scan(step=st.id)
+                    report.scan = res.as_dict()
+            outcomes = self._remove(st, [p.id for p in fasteners])
+            report.outcomes.extend(outcomes)
+            for o in outcomes:
+                if o.removed:
+                    rep.removed_by_robot.append(o.part_id)
+                elif o.handed_to_operator:
+                    rep.handed_to_operator.append(o.part_id)
+                    if self._operator_removes(o.part_id, o.reason):
+                        rep.removed_by_operator.append(o.part_id)
+                else:
+                    rep.failed.append(o.part_id)
+            if others:
+                self._human_step(st, others, rep)
+        rep.sim_time_s = s.cell.clock.now() - t0
+        if rep.failed:
+            rep.status = "partial"
+        return rep
+
+    def _remove(self, st, ids: list[str]) -> list[RemovalOutcome]:
+        s = self.session
+        skills = s.skills()
+        ordered = skills.tsp_order(ids)
+        outcomes: list[RemovalOutcome] = []
+        bar = None
+        if self.progress:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+            bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                           TextColumn("{task.fields[state]}"), transient=False)  # fmt: skip
+            task = bar.add_task(f"step {st.id}", total=len(ordered), state="")
+            bar.start()
+        try:
+            for pid in ordered:
+                if s.control.paused and bar is not None:
+                    bar.update(task, state="paused")
+                s.control.checkpoint()
+                o = skills.remove_one(pid, self.strategy)
+                outcomes.append(o)
+                if bar is not None:
+                    done = sum(x.removed for x in outcomes)
+                    bar.update(task, advance=1, state=f"removed {done}, sim {s.sim_time_s():.0f} s")
+        finally:
+            if bar is not None:
+                bar.stop()
+        return outcomes
+
+    def _operator_removes(self, part_id: str, why: str) -> bool:
+        s = self.session
+        sp = s.store.part(part_id, s.plan_id)
+        pos = sp.pose.position if sp.pose is not None else None
+        where = "" if pos is None else f" at ({pos.x:.3f}, {pos.y:.3f}) m on the pack"
+        ok = s.operator.confirm(
+            f"please remove {part_id} ({sp.label}){where} by hand; the robot could not ({why}). "
+            "Answer 'done' when it is out"
+        )
+        if ok:
+            s.store.override(part_id, "removed", operator=s.operator.name,
+                             reason="removed by hand after the robot handed it over",
+                             plan_id=s.plan_id, run_id=s.run_id)  # fmt: skip
+        return ok
+
+    def _human_step(self, st, parts, rep: StepReport) -> None:
+        s = self.session
+        ok = s.operator.confirm(
+            f"step {st.id}: {st.description or st.name} ({len(parts)} part(s): "
+            f"{', '.join(p.id for p in parts[:5])}{'...' if len(parts) > 5 else ''}). "
+            "Answer 'done' when finished"
+        )
+        if not ok:
+            for p in parts:
+                if p.state.value in ("pending", "failed"):
+                    s.store.record_outcome(p.id, "needs_human", reason="waiting for the operator",
+                                           plan_id=s.plan_id, run_id=s.run_id, actor="executor")  # fmt: skip
+            rep.status = "partial"
+            rep.handed_to_operator.extend(p.id for p in parts)
+            return
+        for p in parts:
+            s.store.override(p.id, "removed", operator=s.operator.name,
+                             reason=f"step {st.id} done by the operator (confirmed)",
+                             plan_id=s.plan_id, run_id=s.run_id)  # fmt: skip
+            rep.removed_by_operator.append(p.id)
