@@ -79,7 +79,7 @@ def _bench_ik(args: argparse.Namespace) -> int:
     if not 0.0 <= args.tilt_deg < 90.0:
         raise ConfigError(f"--tilt-deg must be in [0, 90), got {args.tilt_deg}")
     spec = load_cell_arg(args)
-    console = Console(stderr=False)
+    console = Console(stderr=False, width=None if sys.stdout.isatty() else 130)
     err = Console(stderr=True)
     cpus = os.cpu_count()
     err.print(f"rapid bench ik: seed {args.seed}, {args.poses} poses, {cpus} CPUs")
@@ -97,22 +97,21 @@ def _bench_ik(args: argparse.Namespace) -> int:
     )
     out["config"]["cpus"] = cpus
     table = Table(title=f"IK, {args.poses} goal poses, seed {args.seed}")
-    for col in ("method", "poses", "cand.", "success", "mean", "median", "p95", "paper"):
-        table.add_column(col, justify="right" if col != "method" else "left")
+    cols = ("method", "poses", "cand.", "success", "mean", "median", "p95", "poses/s", "paper")
+    for col in cols:
+        table.add_column(col, justify="right" if col not in ("method", "paper") else "left")
     for r in out["rows"]:
         paper = PAPER_ROWS.get(r["method"].replace(f"kdl_{args.kdl_seeds}_", "kdl_50_"))
-        ptxt = f"{paper['success_pct']}% / {paper['mean_s']} s avg" if paper else ""
-        extra = ""
-        if "poses_per_s" in r:
-            extra = f" ({r['poses_per_s']:,.0f}/s)"
+        ptxt = f"{paper['success_pct']}%, {paper['mean_s']} s mean" if paper else ""
         table.add_row(
             r["method"],
             str(r["poses"]),
             f"{r['candidates_mean']:.1f}" if "candidates_mean" in r else "",
             f"{r['success_rate']:.2%}",
-            _fmt_s(r["mean_s"]) + extra,
+            _fmt_s(r["mean_s"]),
             _fmt_s(r["median_s"]),
             _fmt_s(r["p95_s"]),
+            f"{r['poses_per_s']:,.0f}" if "poses_per_s" in r else "",
             ptxt,
         )
     console.print(table)
