@@ -36,9 +36,11 @@ from rapid.errors import DeviceError, UnreachableError, WorkspaceViolation
 from rapid.kinematics.fk import fk_tcp
 from rapid.twin.world import World
 
-__all__ = ["TwinArm", "trapezoid_trajectory"]
+__all__ = ["TwinArm", "trapezoid_trajectory", "SOCKET_FACE_RADIUS_M"]
 
 _DT_S = 0.01
+SOCKET_FACE_RADIUS_M = 0.005
+"""Radius at which the socket's face meets what is under it (the force-mode contact) [m]."""
 
 
 def trapezoid_trajectory(
@@ -256,13 +258,23 @@ class TwinArm(Arm):
 
     def contact_distance_m(self, back_off_m: float = 0.0) -> float | None:
         """Distance along the TCP's +z from the socket tip (moved back by `back_off_m`) to the
-        first surface of the pack (its parts included; the robot excluded) [m], None if none
-        within 1 m."""
+        first surface of the pack (its parts included; the robot excluded) that the socket's face
+        meets [m], None if none within 1 m. The face is a ring of `SOCKET_FACE_RADIUS_M`: a deep
+        socket passes over a stud and lands on the nut, and a drive recess does not stop it."""
         T = fk_tcp(self.spec, self.world.q)
-        d = self.scene().ray_pack(T[:3, 3] - back_off_m * T[:3, 2], T[:3, 2])
-        if d is None or d > 1.0:
+        z, x, y = T[:3, 2], T[:3, 0], T[:3, 1]
+        origin = T[:3, 3] - back_off_m * z
+        scene = self.scene()
+        hits = []
+        for k in range(8):
+            a = k * math.pi / 4
+            p = origin + SOCKET_FACE_RADIUS_M * (math.cos(a) * x + math.sin(a) * y)
+            d = scene.ray_pack(p, z)
+            if d is not None:
+                hits.append(d)
+        if not hits or min(hits) > 1.0:
             return None
-        return d - back_off_m
+        return min(hits) - back_off_m
 
     def _start_force_mode(self, force_n: float) -> None:
         if self.in_force_mode:

@@ -321,18 +321,35 @@ class TwinScene:
             dark,
             PACK_GROUP,
         )
-        # stiffening beads along the length, and a warning label near one end
+        # stiffening beads along the length, interrupted where a part sits (it sits on the
+        # panel, not on a bead), and a warning label near one end
+        T_bw = invert(truth.T_world_battery)
+        spots = [
+            ((T_bw @ p.T_world_seat)[:3, 3], p.appearance.radius_m + 0.006)
+            for p in truth.parts.values()
+            if not p.under_cover
+        ]
+        half_x, half_w = 0.8 * pxh, 0.05 * pyh
         for k, y in enumerate(np.linspace(-0.55, 0.55, 4) * pyh):
-            self._visual(
-                cover,
-                f"cover/bead{k}",
-                "box",
-                (0.8 * pxh, 0.05 * pyh, 0.001),
-                (0, y, g.top_z + 0.001),
-                ident,
-                dark,
-                PACK_GROUP,
-            )
+            cuts = sorted((p[0] - r, p[0] + r) for p, r in spots if abs(p[1] - y) < half_w + r)
+            start, pieces = -half_x, []
+            for a, b in cuts:
+                if a > start:
+                    pieces.append((start, min(a, half_x)))
+                start = max(start, b)
+            if start < half_x:
+                pieces.append((start, half_x))
+            for j, (a, b) in enumerate(p for p in pieces if p[1] - p[0] > 0.005):
+                self._visual(
+                    cover,
+                    f"cover/bead{k}_{j}",
+                    "box",
+                    (0.5 * (b - a), half_w, 0.001),
+                    (0.5 * (a + b), y, g.top_z + 0.001),
+                    ident,
+                    dark,
+                    PACK_GROUP,
+                )
         self._visual(
             cover,
             "cover/label",
