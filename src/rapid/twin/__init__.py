@@ -39,6 +39,7 @@ __all__ = [
     "look_down",
     "solve_camera_pose",
     "depth_to_rgb",
+    "NutRunnerCoupling",
 ]
 
 _WHERE = {
@@ -66,6 +67,7 @@ _WHERE = {
     "look_down": "scan",
     "solve_camera_pose": "scan",
     "depth_to_rgb": "viz",
+    "NutRunnerCoupling": "coupling",
 }
 
 

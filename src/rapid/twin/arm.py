@@ -152,6 +152,12 @@ class TwinArm(Arm):
     def in_force_mode(self) -> bool:
         return self._force_n is not None
 
+    @property
+    def force_n(self) -> float:
+        """The force-mode push along the TCP's +z now [N] (0 when not in force mode). Twin
+        engagement models read it; `_force_n` (None when off) stays as it is for them too."""
+        return float(self._force_n or 0.0)
+
     # ---- motion --------------------------------------------------------------------------------
     def _move_to_joints(self, q: np.ndarray, speed_scale: float) -> None:
         traj = trapezoid_trajectory(self.spec, self.world.q, q, speed_scale)

@@ -186,8 +186,9 @@ def test_force_mode_seats_the_socket_and_rides_the_fastener_out(spec):
     with TwinArm(spec, world) as arm:
         arm.move_to_joints(q)
         assert world.fastener_at(arm.T_world_tcp()) is None  # not seated yet
+        assert arm.force_n == 0.0
         arm.start_force_mode(10.0)
-        assert arm.in_force_mode
+        assert arm.in_force_mode and arm.force_n == 10.0
         assert world.fastener_at(arm.T_world_tcp()) == "n1"  # seated on it
         with pytest.raises(DeviceError, match="force mode"):
             arm.move_to_joints(q)
@@ -204,5 +205,5 @@ def test_force_mode_seats_the_socket_and_rides_the_fastener_out(spec):
         assert top[2] - nut.p_world[2] == pytest.approx(5 * pitch)
         assert world.fastener_at(arm.T_world_tcp()) == "n1"
         arm.stop_force_mode()
-        assert not arm.in_force_mode
+        assert not arm.in_force_mode and arm.force_n == 0.0
         arm.move_to_joints(q)  # free to move again

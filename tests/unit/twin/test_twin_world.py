@@ -195,9 +195,11 @@ def test_duplicate_or_malformed_parts_are_refused(spec):
         World(spec, [NominalPart("a", "nut", np.eye(3))])
 
 
-# Modules outside the twin that may read the truth: benchmark and dataset tools (they score or
-# label what the robot's code produced), recognisable by their names.
-_TRUTH_TOOLS = re.compile(r"(^|/)(bench[^/]*|[^/]*_bench|twin_frames|datasets?[^/]*)\.py$")
+# Modules outside the twin that may read the truth: benchmark, judge and dataset tools (they score
+# or label what the robot's code produced), recognisable by their names.
+_TRUTH_TOOLS = re.compile(
+    r"(^|/)(bench[^/]*|[^/]*_bench|twin_frames|datasets?[^/]*|truth[^/]*|judge[^/]*)\.py$"
+)
 
 
 def test_robot_code_never_reads_the_ground_truth():
