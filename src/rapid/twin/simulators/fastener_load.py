@@ -141,6 +141,7 @@ class ThreadedFastener(FastenerLoad):
                 self.state = FastenerState.HELD
                 self._hold_nm = max(run, 1e-6)
             if self.turned_rad >= 2 * math.pi * self.turns_to_remove:
+                self.turned_rad = 2 * math.pi * self.turns_to_remove
                 self.state = FastenerState.OUT
                 return 0.0
             if self.state is FastenerState.HELD:

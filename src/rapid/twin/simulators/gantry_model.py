@@ -89,25 +89,32 @@ class GantryAxis:
     # ---- integration ---------------------------------------------------------------------------
     def advance(self) -> None:
         now = self.clock()
-        elapsed = min(now - self._t, _MAX_CATCHUP_S)
-        self._t = now
         if self.fault or not self.moving:
+            self._t = now
             return
-        n = max(1, int(math.ceil(elapsed / _DT))) if elapsed > 0 else 0
-        dt = elapsed / n if n else 0.0
+        # whole steps of exactly _DT (the braking law assumes a constant step); the remainder
+        # (< 1 ms) is carried to the next call
+        if now - self._t > _MAX_CATCHUP_S:
+            self._t = now - _MAX_CATCHUP_S
+        n = int((now - self._t) / _DT + 1e-9)
+        self._t += n * _DT
         for _ in range(n):
-            if not self._step(dt):
+            if not self._step(_DT):
+                self._t = now
                 break
 
     def _step(self, dt: float) -> bool:
         assert self.target is not None
         d = self.target - self.p
         sign = 1.0 if d > 0 else -1.0
-        v_des = sign * min(self.speed, math.sqrt(2.0 * self.amax * abs(d)))
+        # the fastest speed from which the axis can still stop at the target in steps of dt
+        adt = self.amax * dt
+        v_brake = adt * (math.sqrt(0.25 + 2.0 * abs(d) / (adt * dt)) - 0.5) if dt > 0 else 0.0
+        v_des = sign * min(self.speed, v_brake)
         dv = min(max(v_des - self.v, -self.amax * dt), self.amax * dt)
         self.v += dv
         step = self.v * dt
-        if step * d > 0 and abs(step) >= abs(d) and abs(self.v) <= 2.0 * self.amax * dt + 1e-3:
+        if step * d > 0 and abs(step) >= abs(d) and abs(self.v) <= 1.5 * self.amax * dt:
             step = d
             self.p = self.target
             self.v = 0.0
