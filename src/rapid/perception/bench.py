@@ -65,12 +65,25 @@ def run_detection_bench(
     return metrics, times
 
 
-def score_memory(objects, truth, labels, *, gate_m: float = 0.015, dup_m: float = 0.03) -> dict:
-    """Fused objects against the truth's visible parts: errors, duplicates, misses, FPs."""
+def score_memory(
+    objects,
+    truth,
+    labels,
+    *,
+    visible: set[str] | None = None,
+    gate_m: float = 0.015,
+    dup_m: float = 0.03,
+) -> dict:
+    """Fused objects against the truth's parts that the scan saw (`visible`: part ids with pixels
+    in at least one frame; None: every present part not under the cover): errors, duplicates,
+    misses, false positives."""
     parts = [
         p
         for p in truth.parts.values()
-        if p.present and not p.under_cover and p.class_label in labels
+        if p.present
+        and not p.under_cover
+        and p.class_label in labels
+        and (visible is None or p.part_id in visible)
     ]
     errs, dup, missed, fps = [], 0, 0, 0
     per_label = {}
@@ -179,16 +192,29 @@ def run_vision_bench(
         world = World.from_plan(spec, plan, seed=seed)
         from rapid.twin.camera import TwinCamera
 
+        seen: set[str] = set()
+
+        class _SeeingCamera:
+            """The twin camera, also noting which parts each frame shows (truth, for scoring)."""
+
+            def __init__(self, cam) -> None:
+                self.cam = cam
+
+            def capture(self):
+                frame, cap = self.cam.capture_with_truth()
+                seen.update(pid for pid, n in cap.view.visible_parts(min_pixels=20).items())
+                return frame
+
         t0 = time.perf_counter()
         with TwinCamera(spec, world, seed=seed) as cam:
             from rapid.perception.pipeline import scan_pack
 
-            report = scan_pack(spec, plan, cam, world.set_q, world.q, detector=det, settings=settings,
-                               memory=mem, progress=sprog)  # fmt: skip
+            report = scan_pack(spec, plan, _SeeingCamera(cam), world.set_q, world.q, detector=det,
+                               settings=settings, memory=mem, progress=sprog)  # fmt: skip
         scan_s = time.perf_counter() - t0
         truth = world.ground_truth()
         labels = list(det.vocabulary)
-        ours = score_memory(report.objects, truth, labels)
+        ours = score_memory(report.objects, truth, labels, visible=seen)
         figures.update(
             {k: ours[k] for k in ("loc_err_median_mm", "loc_err_p95_mm", "duplicates", "missed")}
         )
@@ -205,11 +231,12 @@ def run_vision_bench(
             }
         )
         iou_mem = ObjectMemory(rule="iou")
-        for v in mem._views:  # same views for the support filter
-            iou_mem._views.append(v)
+        iou_mem.copy_views_from(mem)  # the same views, for the support filter
         iou_mem.add_many(recorded)
-        base = score_memory(iou_mem.query_objects(min_support=settings.min_support), truth, labels)
-        no_support = score_memory(mem.query_objects(min_support=0.0), truth, labels)
+        base = score_memory(
+            iou_mem.query_objects(min_support=settings.min_support), truth, labels, visible=seen
+        )
+        no_support = score_memory(mem.query_objects(min_support=0.0), truth, labels, visible=seen)
         baseline = {
             "iou_rule": {
                 k: base[k]

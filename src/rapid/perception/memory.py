@@ -249,6 +249,10 @@ class ObjectMemory:
         """Record that a frame was taken from `T_world_camera` (for `support`)."""
         self._views.append((np.linalg.inv(np.asarray(T_world_camera, float)), intrinsics))
 
+    def copy_views_from(self, other: ObjectMemory) -> None:
+        """Take over the views noted by another memory (to fuse the same scan another way)."""
+        self._views.extend(other._views)
+
     @property
     def n_views(self) -> int:
         return len(self._views)

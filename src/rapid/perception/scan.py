@@ -25,7 +25,14 @@ from rapid.perception.detector import Detector
 from rapid.perception.lifting import lift_detections
 from rapid.perception.memory import ObjectMemory
 
-__all__ = ["ScanView", "ScanResult", "scan_camera_poses", "plan_scan_path", "run_scan"]
+__all__ = [
+    "ScanView",
+    "ScanResult",
+    "scan_camera_poses",
+    "plan_scan_path",
+    "arm_in_view",
+    "run_scan",
+]
 
 _DOWN = np.diag([1.0, -1.0, -1.0])  # optical z along -world z, x along world x
 
@@ -94,29 +101,67 @@ def scan_camera_poses(
     return poses
 
 
+def arm_in_view(
+    spec: CellSpec, q: np.ndarray, T_world_camera: np.ndarray, link_radius_m: float = 0.06
+) -> float:
+    """Fraction of sample points along the arm's links (ur_base .. wrist, inflated by
+    `link_radius_m`) that fall inside the camera image in front of the pack: 0 = the arm does not
+    occlude the view. Uses the robot's own FK only."""
+    from rapid.kinematics.fk import forward_kinematics
+
+    K = spec.camera.intrinsics
+    frames = forward_kinematics(spec, np.asarray(q, float))
+    chain = [frames["ur_base"][:3, 3]] + [frames[f"link{i}"][:3, 3] for i in range(1, 6)]
+    pts = np.concatenate(
+        [np.linspace(a, b, 12) for a, b in zip(chain[:-1], chain[1:], strict=True)]
+    )
+    T_cw = np.linalg.inv(T_world_camera)
+    pc = pts @ T_cw[:3, :3].T + T_cw[:3, 3]
+    front = pc[:, 2] > 0.02
+    if not np.any(front):
+        return 0.0
+    pc = pc[front]
+    u = K.fx * pc[:, 0] / pc[:, 2] + K.cx
+    v = K.fy * pc[:, 1] / pc[:, 2] + K.cy
+    r = K.fx * link_radius_m / pc[:, 2]
+    inside = (u > -r) & (u < K.width + r) & (v > -r) & (v < K.height + r)
+    return float(inside.sum()) / len(pts)
+
+
 def plan_scan_path(
     spec: CellSpec,
     poses: Sequence[np.ndarray],
     q_start: np.ndarray,
     *,
     skip_unreachable: bool = True,
+    yaws_rad: Sequence[float] = (0.0, math.pi, math.pi / 2, -math.pi / 2),
 ) -> tuple[list[ScanView], int]:
-    """Joint configurations for each camera pose (GantryIK, nearest to the previous one); the
-    camera may turn 180 degrees about its axis when that is what reaches. Returns (views, skipped)."""
+    """Joint configurations for each camera pose (GantryIK, nearest to the previous one).
+
+    The camera may turn about its optical axis (`yaws_rad`) and any ranked IK solution may be used:
+    the first choice is the cheapest configuration whose own links stay out of the image
+    (`arm_in_view`), else the least occluded one. Returns (views, skipped)."""
     from rapid.kinematics import GantryIK
 
     ik = GantryIK(spec)
     T_cam_tcp = np.linalg.inv(spec.T_tool0_camera()) @ spec.T_tool0_tcp()
-    flip = np.diag([-1.0, -1.0, 1.0, 1.0])  # 180 degrees about the optical axis
     q = np.asarray(q_start, float)
     views: list[ScanView] = []
     skipped = 0
     for k, T in enumerate(poses):
-        best = None
-        for Tc in (T, T @ flip):
+        best = None  # (occlusion, cost, T, q)
+        for yaw in yaws_rad:
+            Rz = np.eye(4)
+            Rz[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
+            Tc = T @ Rz
             r = ik.solve(Tc @ T_cam_tcp, q)
-            if r.best is not None and (best is None or r.cost[0] < best[2]):
-                best = (Tc, r.best, float(r.cost[0]))
+            for qi, ci in zip(r.q[:6], r.cost[:6], strict=False):
+                occ = arm_in_view(spec, qi, Tc)
+                key = (occ > 0.0, occ, float(ci))
+                if best is None or key < best[0]:
+                    best = (key, Tc, qi)
+            if best is not None and not best[0][0]:
+                break  # unoccluded at this yaw: keep the cheapest such solution
         if best is None:
             if not skip_unreachable:
                 raise UnreachableError(
@@ -124,8 +169,8 @@ def plan_scan_path(
                 )
             skipped += 1
             continue
-        views.append(ScanView(best[0], best[1]))
-        q = best[1]
+        views.append(ScanView(best[1], best[2]))
+        q = best[2]
     return views, skipped
 
 
