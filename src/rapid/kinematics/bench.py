@@ -12,7 +12,9 @@ the same filters), `analytical` (`GantryIK.solve`, one call per pose, timed per 
 `analytical_batch` (`GantryIK.solve_batch` over `batch_poses` poses: throughput), and with peers
 `eaik_6dof`, `ur_analytic_ik_6dof`, `analytical_6dof` (bare 6-DoF solve of each goal's
 `T_base_tool0` at its own gantry position, calls interleaved per pose so load noise hits all
-alike, and every peer solution cross-checked against ours).
+alike, and every peer solution cross-checked against ours). Rows that return a configuration
+also give the median IK cost (the paper's, from `q_current`) and manipulability of the one returned,
+so the quality of a solution stands beside its price.
 """
 
 from __future__ import annotations
@@ -193,7 +195,7 @@ def run_ik_bench(
     with _progress(progress) as bar:
         # --- analytical, one call per pose
         ik.solve(T_all[0], q_home)  # warm-up
-        times, ok, cands, mu, err = [], [], [], [], 0.0
+        times, ok, cands, mu, cost, err = [], [], [], [], [], 0.0
         task = bar.add_task("analytical", total=poses)
         for i in range(poses):
             t = time.perf_counter()
@@ -203,6 +205,7 @@ def run_ik_bench(
             cands.append(r.candidates)
             if len(r):
                 mu.append(float(r.manipulability[0]))
+                cost.append(float(r.cost[0]))
                 err = max(err, float(np.abs(fk_tcp(spec, r.best) - T_all[i]).max()))
             bar.advance(task)
         bar.remove_task(task)
@@ -214,6 +217,7 @@ def run_ik_bench(
                 **_stats(times),
                 "candidates_mean": float(np.mean(cands)),
                 "manipulability_median": float(np.median(mu)) if mu else None,
+                "cost_median": float(np.median(cost)) if cost else None,
             }
         )
         checks["analytical_max_fk_error"] = err
@@ -249,7 +253,7 @@ def run_ik_bench(
             kdl = KdlNrJlSolver(spec)
             kdl_rng = np.random.default_rng([seed, 1])
             for method, n_seeds in (("kdl_1_seed", 1), (f"kdl_{kdl_seeds}_seeds", kdl_seeds)):
-                times, ok, conv, att = [], [], [], []
+                times, ok, conv, att, cost, mu = [], [], [], [], [], []
                 task = bar.add_task(method, total=kdl_poses)
                 for i in range(kdl_poses):
                     res = kdl.solve_restarts(
@@ -259,6 +263,10 @@ def run_ik_bench(
                     ok.append(res.success)
                     conv.append(res.converged)
                     att.append(res.attempts)
+                    if res.success:  # the same cost and manipulability, outside the timing
+                        ev = ik.evaluate(res.q, q_home)
+                        cost.append(float(ev["cost"]))
+                        mu.append(float(ev["manipulability"]))
                     bar.advance(task)
                 bar.remove_task(task)
                 rows.append(
@@ -269,6 +277,8 @@ def run_ik_bench(
                         **_stats(times),
                         "candidates_mean": float(np.mean(att)),
                         "converged_rate": float(np.mean(conv)),
+                        "manipulability_median": float(np.median(mu)) if mu else None,
+                        "cost_median": float(np.median(cost)) if cost else None,
                     }
                 )
                 say(f"{method}: {rows[-1]['success_rate']:.2%} in {sum(times):.1f} s")

@@ -97,7 +97,8 @@ def _bench_ik(args: argparse.Namespace) -> int:
     )
     out["config"]["cpus"] = cpus
     table = Table(title=f"IK, {args.poses} goal poses, seed {args.seed}")
-    cols = ("method", "poses", "cand.", "success", "mean", "median", "p95", "poses/s", "paper")
+    cols = ("method", "poses", "cand.", "success", "mean", "median", "p95", "poses/s", "cost",
+            "manip.", "paper")  # fmt: skip
     for col in cols:
         table.add_column(col, justify="right" if col not in ("method", "paper") else "left")
     for r in out["rows"]:
@@ -112,13 +113,16 @@ def _bench_ik(args: argparse.Namespace) -> int:
             _fmt_s(r["median_s"]),
             _fmt_s(r["p95_s"]),
             f"{r['poses_per_s']:,.0f}" if "poses_per_s" in r else "",
+            f"{r['cost_median']:.2f}" if r.get("cost_median") is not None else "",
+            f"{r['manipulability_median']:.3f}" if r.get("manipulability_median") else "",
             ptxt,
         )
     console.print(table)
     c = out["checks"]
-    ana = next(r for r in out["rows"] if r["method"] == "analytical")
-    if ana.get("manipulability_median") is not None:
-        console.print(f"analytical: median manipulability {ana['manipulability_median']:.4f}")
+    console.print(
+        "cost: median IK cost (d_J + 1/d_ee + 1/A from q_current) of the returned configuration; "
+        "manip.: its median Yoshikawa manipulability"
+    )
     console.print(f"analytical: max |FK(best) - goal| = {c['analytical_max_fk_error']:.2e}")
     if "speedup_vs_kdl_many_mean" in c:
         console.print(
