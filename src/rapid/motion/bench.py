@@ -20,6 +20,7 @@ import numpy as np
 
 from rapid.cell.spec import CellSpec
 from rapid.errors import PlanningError
+from rapid.kinematics import fk_tcp
 from rapid.motion.planner import PLANNERS, MotionPlanner
 
 __all__ = ["PlannerRow", "sample_pairs", "run_motion_bench", "PAPER"]
@@ -74,6 +75,7 @@ def sample_pairs(
     *,
     z_range_m: tuple[float, float] = (0.05, 0.35),
     tilt_deg: float = 15.0,
+    yaw_deg: float = 180.0,
     edge_m: float = 0.05,
     max_draws: int = 50,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -83,6 +85,8 @@ def sample_pairs(
     L, W, H = spec.battery.size_m
     T_wb = spec.T_world_battery()
     q_home = spec.q_home()
+    R_home = fk_tcp(spec, q_home)[:3, :3]
+    yaw0 = math.atan2(R_home[1, 0], R_home[0, 0])  # the socket-down home's yaw
 
     def draw() -> np.ndarray:
         local = np.array(
@@ -95,7 +99,7 @@ def sample_pairs(
         p = T_wb[:3, :3] @ local + T_wb[:3, 3]
         return _down_pose(
             p,
-            rng.uniform(-math.pi, math.pi),
+            yaw0 + math.radians(yaw_deg) * rng.uniform(-1.0, 1.0),
             math.radians(tilt_deg) * math.sqrt(rng.uniform()),
             rng.uniform(-math.pi, math.pi),
         )

@@ -278,8 +278,8 @@ class CollisionModel:
         """`local_lever_arms` from robot geom positions `P (..., G, 3)`, joint anchors and axes
         `A, Z (..., J, 3)` (batched over leading dimensions)."""
         V = P[..., None, :, :] - A[..., :, None, :]  # (..., J, G, 3)
-        along = np.einsum("...jgk,...jk->...jg", V, Z)
-        perp = np.sqrt(np.maximum(np.einsum("...jgk,...jgk->...jg", V, V) - along * along, 0.0))
+        along = (V * Z[..., :, None, :]).sum(axis=-1)
+        perp = np.sqrt(np.maximum((V * V).sum(axis=-1) - along * along, 0.0))
         r = np.where(self._beyond, perp + self._rbound, 0.0).max(axis=-1)
         return np.where(self._hinge, r, 1.0)
 
@@ -290,6 +290,50 @@ class CollisionModel:
         if local is None:
             return a @ self.lever_arms_m
         r = np.minimum(local + a @ self._after.T, self.lever_arms_m)
+        r = np.where(self._hinge, r, 1.0)
+        return np.sum(r * a, axis=-1)
+
+    def pose_snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the loaded configuration's robot geom positions `(G, 3)` and rotation
+        matrices `(G, 9)` (the inputs of `measured_steps`)."""
+        d = self.data
+        return d.geom_xpos[self._robot_geoms], d.geom_xmat[self._robot_geoms]
+
+    def measured_steps(
+        self, X: np.ndarray, R: np.ndarray, dq: np.ndarray, resolution_m: float
+    ) -> np.ndarray:
+        """Sub-intervals per segment of a path so that no robot point moves more than
+        `resolution_m` between samples, from the geom poses at its vertices.
+
+        Args:
+            X, R: robot geom positions `(N, G, 3)` and rotations `(N, G, 9)` at the N vertices.
+            dq: the N - 1 joint steps `(N - 1, 7)`.
+
+        For a segment, a point p of geom g moves between the vertices by at most
+        `M = |dx_g| + rbound_g |dR_g|_F` (its chord), and along the segment stays within
+        `e = |p''|max / 8` of that chord, with `|p''| <= 2 (sum_j |dq_j|)(sum_k lever_k |dq_k|)`
+        over the arm joints (the gantry only translates). Cut into n equal parts, every part's
+        points then stay within `M / (2 n) + 2 e` of a sample, so `n = ceil(M / (res - 4 e))`
+        keeps them within `res / 2`. Where the curvature term is too large (`4 e > res / 2`) the
+        lever-arm bound is used instead.
+        """
+        dx = np.linalg.norm(np.diff(X, axis=0), axis=-1)  # (N-1, G)
+        dR = np.linalg.norm(np.diff(R, axis=0), axis=-1)
+        chord = np.max(dx + self._rbound * dR, axis=-1)  # (N-1,)
+        a = np.abs(dq[:, 1:])
+        curv = 2.0 * a.sum(axis=1) * (a @ self.lever_arms_m[1:])
+        e = curv / 8.0
+        room = resolution_m - 4.0 * e
+        ok = room > 0.5 * resolution_m
+        measured = np.ceil(chord / np.where(ok, room, 1.0))
+        lever = np.ceil(self.sweep_bound(dq) / resolution_m)
+        return np.where(ok, np.minimum(measured, lever), lever).astype(int)
+
+    def sweep_bound_moved(self, dq: np.ndarray, local: np.ndarray, moved: np.ndarray) -> np.ndarray:
+        """As `sweep_bound`, for segments `dq (N, 7)` that start `moved (N, 7)` (absolute joint
+        motion, this segment included) after the configuration where `local (N, 7)` was taken."""
+        a = np.abs(np.asarray(dq, dtype=float))
+        r = np.minimum(local + moved @ self._after.T, self.lever_arms_m)
         r = np.where(self._hinge, r, 1.0)
         return np.sum(r * a, axis=-1)
 

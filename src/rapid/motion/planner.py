@@ -111,6 +111,7 @@ class MotionPlanner:
         self.validity = StateValidity(self.collision)
         self.ik = ik or GantryIK(spec)
         self.line = StraightLine(spec, self.ik)
+        self.line_screen_stride = 2
         self.corridor_padding_m = corridor_padding_m
         self.corridor_half_width_m = corridor_half_width_m
         import toppra  # noqa: F401 - heavy import paid once here, not inside a timed plan
@@ -216,6 +217,12 @@ class MotionPlanner:
             for cand in self.line.candidates(q_start, T_goal, q_goal):
                 if not isinstance(cand, LinePath):
                     reasons.append(cand)
+                    continue
+                # Cheap first: the waypoints themselves (no interior samples, no timing).
+                if not all(
+                    self.validity.state_ok(q) for q in cand.path[:: self.line_screen_stride]
+                ):
+                    reasons.append(f"{cand.profile}: blocked at a waypoint")
                     continue
                 traj = time_parameterize(self.spec, cand.path, method="toppra")
                 if self.validity.path_ok(traj.q):

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from rapid.cell.spec import CellSpec
 from rapid.errors import PlanningError
@@ -45,13 +45,23 @@ class LinePath:
     family: int
 
 
+def _line(T_a: np.ndarray, T_b: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Poses at fractions `s` from `T_a` to `T_b`: position lerp, orientation slerp."""
+    T = np.tile(np.eye(4), (len(s), 1, 1))
+    R_rel = Rotation.from_matrix(T_a[:3, :3].T @ T_b[:3, :3]).as_rotvec()
+    T[:, :3, :3] = T_a[:3, :3] @ Rotation.from_rotvec(s[:, None] * R_rel).as_matrix()
+    T[:, :3, 3] = T_a[:3, 3] + s[:, None] * (T_b[:3, 3] - T_a[:3, 3])
+    return T
+
+
 def family_of(core: URAnalyticIK, T_base_tool0: np.ndarray, q_arm: np.ndarray) -> int | None:
     """The closed-form family whose solution equals `q_arm` (6,) modulo 2 pi, or None."""
-    q, valid = core.solve_batch(np.asarray(T_base_tool0, dtype=float)[None])
-    err = np.max(np.abs((q[0] - q_arm + math.pi) % _TAU - math.pi), axis=1)
-    err = np.where(valid[0], err, np.inf)
-    k = int(np.argmin(err))
-    return k if err[k] < 1e-5 else None
+    best, best_err = None, 1e-5
+    for k, sol in core.solve_list(np.asarray(T_base_tool0, dtype=float)):
+        err = float(np.max(np.abs((np.asarray(sol) - q_arm + math.pi) % _TAU - math.pi)))
+        if err < best_err:
+            best, best_err = k, err
+    return best
 
 
 class StraightLine:
@@ -71,7 +81,7 @@ class StraightLine:
         *,
         step_m: float = 0.01,
         step_rad: float = math.radians(2.0),
-        max_joint_step: float = 0.2,
+        max_joint_step: float = 0.15,
     ) -> None:
         self.spec = spec
         self.ik = ik or GantryIK(spec)
@@ -87,16 +97,12 @@ class StraightLine:
     def waypoints(self, T_start: np.ndarray, T_goal: np.ndarray) -> np.ndarray:
         """TCP poses `(N, 4, 4)` along the line, N >= 2."""
         p0, p1 = T_start[:3, 3], T_goal[:3, 3]
-        rots = Rotation.from_matrix(np.stack([T_start[:3, :3], T_goal[:3, :3]]))
-        angle = float((rots[0].inv() * rots[1]).magnitude())
+        R_rel = T_start[:3, :3].T @ T_goal[:3, :3]
+        angle = math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(R_rel)) - 1.0))))
         n = max(
             1, math.ceil(np.linalg.norm(p1 - p0) / self.step_m), math.ceil(angle / self.step_rad)
         )
-        s = np.linspace(0.0, 1.0, n + 1)
-        T = np.tile(np.eye(4), (n + 1, 1, 1))
-        T[:, :3, :3] = Slerp([0.0, 1.0], rots)(s).as_matrix()
-        T[:, :3, 3] = p0 + s[:, None] * (p1 - p0)
-        return T
+        return _line(T_start, T_goal, np.linspace(0.0, 1.0, n + 1))
 
     def _base_tool0(self, T_world_tcp: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flange rotation and position in the UR base frame for gantry positions `q0` (N,)."""
@@ -121,15 +127,84 @@ class StraightLine:
         q_arm = q_start[1:] + np.concatenate([np.zeros((1, 6)), np.cumsum(diffs, axis=0)])
         q_arm[0] = q_start[1:]
         path = np.column_stack([q0, q_arm])
-        step = np.max(np.abs(np.diff(path, axis=0)), axis=0)
-        if np.any(step > self.max_joint_step):
-            j = int(np.argmax(step))
-            return f"joint {j} jumps {step[j]:.3f} between waypoints (singularity)"
+        steps = np.max(np.abs(np.diff(path, axis=0)), axis=1)
+        big = np.flatnonzero(steps > self.max_joint_step)
+        if len(big):
+            # Fast but continuous (near a singularity) or a jump (through one)? Subdivide: a
+            # continuous motion spreads over the sub-steps, a jump stays in one of them.
+            inserts = {}
+            for i in big:
+                sub = self._refine(T[i], T[i + 1], q0[i], q0[i + 1], path[i], family)
+                if isinstance(sub, str):
+                    return sub
+                inserts[int(i)] = sub
+            rows = []
+            for i in range(len(path)):
+                rows.append(path[i : i + 1])
+                if i in inserts:
+                    rows.append(inserts[i])
+            path = np.vstack(rows)
         bad = (path < self.lower) | (path > self.upper)
         if np.any(bad):
             i, j = (int(v) for v in np.argwhere(bad)[0])
             return f"joint {j} leaves its limits at waypoint {i}"
         return path
+
+    def _refine(self, T_a, T_b, g_a, g_b, q_a, family, n: int = 8) -> np.ndarray | str:
+        """The `n - 1` interior configurations between two waypoints, or why it is a jump."""
+        s = np.linspace(0.0, 1.0, n + 1)[1:]
+        T = _line(T_a, T_b, s)
+        g = g_a + s * (g_b - g_a)
+        R, p = self._base_tool0(T, g)
+        q_all, valid = self.core.solve_components(R, p)
+        if not np.all(valid[:, family]):
+            return f"no solution in family {family} between waypoints (singularity)"
+        q_arm = np.vstack([q_a[1:], q_all[:, family, :]])
+        diffs = (np.diff(q_arm, axis=0) + math.pi) % _TAU - math.pi
+        total = np.abs(diffs.sum(axis=0))
+        worst = np.abs(diffs).max(axis=0)
+        j = int(np.argmax(worst - 0.5 * total))
+        if worst[j] > max(0.5 * total[j], self.max_joint_step):
+            return f"joint {j + 1} jumps {worst[j]:.3f} between waypoints (singularity)"
+        q_arm = q_a[1:] + np.cumsum(diffs, axis=0)
+        return np.column_stack([g, q_arm])[:-1]
+
+    def _screened(self, T, s, follow, family, q_start, keep: int = 8):
+        """Gantry profiles ranked by their smallest singularity margin along the line.
+
+        Candidates: linear from the start to each of `n` end positions over the travel, and the
+        `follow` profile plus a linear ramp to each of `n` offsets. The margin of a waypoint is
+        `min(|sin t5|, |sin t3|)` of the family's solution (0 where it has none); it is screened on
+        every 4th waypoint and the best `keep` profiles are yielded (the caller tracks them in
+        full).
+        """
+        lo, hi = self.lower[0], self.upper[0]
+        q0s = q_start[0]
+        ends = np.linspace(lo, hi, 15)
+        offsets = np.linspace(-0.7, 0.7, 15)
+        cands = np.vstack(
+            [
+                q0s + s[None, :] * (ends[:, None] - q0s),
+                np.clip(follow[None, :] + s[None, :] * offsets[:, None], lo, hi),
+            ]
+        )
+        idx = np.unique(np.concatenate([np.arange(0, len(s), 4), [len(s) - 1]]))
+        sub = cands[:, idx]  # (C, M)
+        C, M = sub.shape
+        R, p = self._base_tool0(
+            np.repeat(T[idx][None], C, axis=0).reshape(-1, 4, 4), sub.reshape(-1)
+        )
+        q_all, valid = self.core.solve_components(R, p)
+        q = q_all[:, family, :].reshape(C, M, 6)
+        ok = valid[:, family].reshape(C, M)
+        margin = np.minimum(np.abs(np.sin(q[..., 4])), np.abs(np.sin(q[..., 2])))
+        margin = np.where(ok, margin, 0.0).min(axis=1)
+        travel = np.abs(np.diff(cands, axis=1)).sum(axis=1)
+        order = np.lexsort((travel, -np.round(margin, 2)))
+        for c in order[:keep]:
+            if margin[c] <= 0.0:
+                break
+            yield ("screened", cands[c])
 
     def candidates(self, q_start: np.ndarray, T_goal: np.ndarray, q_goal: np.ndarray | None = None):
         """Yield `LinePath`s (or failure strings) for each gantry profile, in order."""
@@ -150,16 +225,10 @@ class StraightLine:
                 yield "joint_goal", q_start[0] + s * (q_goal[0] - q_start[0])
                 return
             dx = (T[:, :3, 3] - T[0, :3, 3]) @ self._axis_world
-            yield "follow", np.clip(q_start[0] + dx, lo, hi)
-            sol = self.ik.solve(T_goal, q_start)  # only when following is blocked
-            seen: list[float] = []
-            for q, fam in zip(sol.q, sol.family, strict=True):
-                if int(fam) == family and all(abs(q[0] - g) > 1e-6 for g in seen):
-                    seen.append(float(q[0]))
-                    yield "ik", q_start[0] + s * (q[0] - q_start[0])
-                if len(seen) == 2:
-                    break
-            yield "fixed", np.full(len(T), q_start[0])
+            follow = np.clip(q_start[0] + dx, lo, hi)
+            yield "follow", follow
+            # Blocked: screen a family of smooth profiles for the singularity margin.
+            yield from self._screened(T, s, follow, family, q_start)
 
         for name, q0 in profiles():
             q0 = q0.copy()

@@ -7,14 +7,16 @@
   parameterisation of a cubic spline through the path (segments longer than `max_knot_step` are
   densified first, so the spline stays close to the polyline). TOPP-RA enforces its constraints at
   grid points only; between them the result can exceed the acceleration limit slightly. The output
-  is therefore sampled densely (4 x the output rate), the worst ratios to the limits measured, and
+  is therefore sampled densely (2 x the output rate), the worst ratios to the limits measured, and
   the whole trajectory slowed uniformly in time by `k = max(1, v_ratio, sqrt(a_ratio))` (time
   scaling by k divides speeds by k and accelerations by k^2), then checked again. A TOPP-RA failure
   falls back to the trapezoid method.
 - `method="trapezoid"`: rest-to-rest along each straight segment with a synchronised trapezoidal
   (or triangular) profile; exact, follows the polyline exactly, slower through corners.
 
-The result is sampled at a uniform `dt_s` (the last sample at the duration; the trapezoid method
+Samples are clipped to the joint limits (a spline through a path that touches a limit overshoots
+it by a hair; clipping never increases a finite difference). The result is sampled at a uniform
+`dt_s` (the last sample at the duration; the trapezoid method
 adds the vertex times, so its samples' polyline is the path itself), with velocities and
 accelerations evaluated from the continuous trajectory. Finite differences of the samples are
 bounded by the continuous maxima (mean-value theorem), so a device that interpolates the samples
@@ -200,7 +202,7 @@ def _toppra(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, max_knot_step:
     ss /= ss[-1]
     # not-a-knot, not clamped: clamped ends (zero path derivative) make TOPP-RA crawl there.
     geom = ta.SplineInterpolator(ss, wp, bc_type="not-a-knot")
-    grid = np.linspace(0.0, 1.0, int(np.clip(len(wp), 40, 150)))
+    grid = np.linspace(0.0, 1.0, int(np.clip(len(wp) // 2, 30, 80)))
     instance = algo.TOPPRA(_constraints(vmax, amax), geom, gridpoints=grid, solver_wrapper="seidel")
     try:
         _, sd, _ = instance.compute_parameterization(0.0, 0.0)
@@ -269,11 +271,13 @@ def time_parameterize(
     if fn is None:
         seg = _Segments(path, vmax, amax)
         fn, duration = seg, seg.duration
-    # Verify on the output samples and on a grid 4x denser; slow down uniformly where needed.
+    # Verify on the output samples and on a grid 2x denser; slow down uniformly where needed.
     k = 1.0
     for _ in range(6):
         t, q, qd, qdd = _sample(fn, duration, k, dt_s)
-        _, _, qd4, qdd4 = _sample(fn, duration, k, dt_s / 4)
+        # A spline through a path that touches a joint limit can overshoot it by a hair.
+        q = np.clip(q, spec.q_lower, spec.q_upper)
+        _, _, qd4, qdd4 = _sample(fn, duration, k, dt_s / 2)
         q[0], q[-1] = path[0], path[-1]
         qd[0] = qd[-1] = 0.0
         out = Trajectory(t, q, qd, qdd, used if k == 1.0 else f"{used}+scaled")

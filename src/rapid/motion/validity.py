@@ -2,9 +2,10 @@
 (and, for the corridor planner, inside the corridor), and no collision (`CollisionModel`).
 
 Motions are straight joint-space segments, sampled so that no robot point, the TCP included, moves
-more than `resolution_m` between consecutive samples (the local sweep bound of
-`rapid.motion.collision`); every configuration on a segment is then within `resolution_m / 2` of a
-checked sample. Interior samples are checked against the envelope and the corridor shrunk by
+more than `resolution_m` between consecutive samples (a segment alone: the local sweep bound; the
+segments of a path: the displacement measured at its vertices plus a curvature bound, both in
+`rapid.motion.collision`); every configuration on a segment is then within `resolution_m / 2` of
+a checked sample. Interior samples are checked against the envelope and the corridor shrunk by
 `resolution_m / 2`, which keeps the whole segment's TCP inside them, not only the samples' TCPs.
 Interior samples need no joint-limit check: the limits are a box and segments are straight.
 
@@ -133,20 +134,17 @@ class StateValidity:
         if not (np.all(path >= self.lower) and np.all(path <= self.upper)):
             return False
         n = len(path)
-        frames = []
+        snaps = []
         for i, q in enumerate(path):
             inset = 0.0 if i in (0, n - 1) else self.inset_m
             if not self._load_ok(q, inset):
                 return False
-            if i < n - 1:
-                frames.append(self.collision.frame_snapshot())
+            snaps.append(self.collision.pose_snapshot())
         if n == 1:
             return True
-        P, A, Z = (np.stack(x) for x in zip(*frames, strict=True))
-        local = self.collision.lever_arms_from(P, A, Z)
+        X, R = (np.stack(x) for x in zip(*snaps, strict=True))
         dq = np.diff(path, axis=0)
-        sweeps = self.collision.sweep_bound(dq, local)
-        steps = np.ceil(sweeps / self.resolution_m).astype(int)
+        steps = self.collision.measured_steps(X, R, dq, self.resolution_m)
         inset = self.inset_m
         for i in np.flatnonzero(steps > 1):
             m = int(steps[i])
@@ -191,7 +189,7 @@ class StateValidity:
         raise WorkspaceViolation(f"{what}: {msg}")
 
 
-_BISECTION: dict[int, list[float]] = {}
+_BISECTION: dict[int, list[int]] = {}
 
 
 def _bisection(n: int) -> list[int]:
