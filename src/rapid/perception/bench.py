@@ -148,13 +148,14 @@ def run_vision_bench(
     scan: bool = True,
     model: str | None = None,
     progress_factory=None,
+    region_battery: tuple[float, float, float, float] | None = None,
 ) -> VisionBenchResult:
     from rapid.perception.detector import load_detector
     from rapid.perception.evaluation import write_confusion_png
     from rapid.perception.memory import ObjectMemory
     from rapid.perception.pipeline import ScanSettings
 
-    settings = ScanSettings()
+    settings = ScanSettings(region_battery=region_battery)
     det = load_detector("onnx", model, score_threshold=settings.score_threshold)
     prog = progress_factory("held-out twin frames", n_images) if progress_factory else None
     metrics, times = run_detection_bench(det, n_images, seed, settings.score_threshold, prog)

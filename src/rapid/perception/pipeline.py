@@ -51,6 +51,7 @@ class ScanSettings:
     merge_distance_m: float = 0.012
     max_match_m: float = 0.02
     prompts: tuple[str, ...] | None = None
+    region_battery: tuple[float, float, float, float] | None = None  # x0, x1, y0, y1 [m]; None: all
 
 
 @dataclass
@@ -165,7 +166,9 @@ def scan_pack(
     s = settings or ScanSettings()
     detector = detector or load_detector("onnx", score_threshold=s.score_threshold)
     memory = memory or ObjectMemory(rule=s.rule, merge_distance_m=s.merge_distance_m)
-    poses = scan_camera_poses(spec, height_m=s.height_m, overlap=s.overlap)
+    poses = scan_camera_poses(
+        spec, height_m=s.height_m, overlap=s.overlap, region_battery=s.region_battery
+    )
     views, skipped = plan_scan_path(spec, poses, q_start)
 
     class _Noting:
@@ -182,6 +185,13 @@ def scan_pack(
     objs = memory.query_objects(min_support=s.min_support)
     labels = detector.vocabulary
     nominal = nominal_parts_world(spec, plan, labels)
+    if s.region_battery is not None:  # a partial scan answers for the parts in its region only
+        x0, x1, y0, y1 = s.region_battery
+        T_bw = np.linalg.inv(spec.T_world_battery())
+        pb = [T_bw[:3, :3] @ n.p_world + T_bw[:3, 3] for n in nominal]
+        nominal = [
+            n for n, p in zip(nominal, pb, strict=True) if x0 <= p[0] <= x1 and y0 <= p[1] <= y1
+        ]
     observed = [Observed(o.id, o.label, o.p_world, o.probability) for o in objs]
     reg = register(nominal, observed, max_match_m=s.max_match_m)
     new_plan = update_plan(plan, reg, spec.T_world_battery())
@@ -198,7 +208,6 @@ def scan_pack(
                 strict=True,
             )
         )
-        T_bw = np.linalg.inv(spec.T_world_battery())
         for step in new_plan.steps:
             for part in step.parts:
                 m = next((m for m in reg.matches if m.part_id == part.id), None)
@@ -207,7 +216,6 @@ def scan_pack(
                 store.register_part(part.id, part.pose, source="vision", confidence=float(m.probability),
                                     detection_id=det_of.get(m.object_id), plan_id=plan_id, run_id=run_id,
                                     actor="perception")  # fmt: skip
-        _ = T_bw
     return report
 
 
