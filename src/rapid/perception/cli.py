@@ -133,7 +133,10 @@ def _scan(args: argparse.Namespace) -> int:
         store = Store.open(args.store)
         ids = store.plan_ids()
         plan_id = ids[-1] if ids else store.import_plan(plan)
-    settings = ScanSettings(height_m=args.height, overlap=args.overlap, rule=args.rule)
+    region = tuple(args.region) if args.region else None
+    settings = ScanSettings(
+        height_m=args.height, overlap=args.overlap, rule=args.rule, region_battery=region
+    )
     report, _world = twin_scan(spec, plan, seed=args.seed, settings=settings, store=store, plan_id=plan_id,
                                progress=_progress("scanning", 0))  # fmt: skip
     reg = report.registration
@@ -249,6 +252,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--height", type=float, default=0.40, help="camera height above the pack [m]")
     s.add_argument("--overlap", type=float, default=0.35)
     s.add_argument("--rule", default="distance", choices=["distance", "iou"])
+    s.add_argument("--region", type=float, nargs=4, metavar=("X0", "X1", "Y0", "Y1"), default=None,
+                   help="scan only this rectangle of the pack (battery frame) [m]")  # fmt: skip
     s.add_argument("--out-plan", default=None, help="write the registered plan here")
     s.add_argument("--json", default=None)
     s.set_defaults(handler=_scan)
