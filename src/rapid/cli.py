@@ -26,6 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "rapid.demo",
     "rapid.perception.cli",
     "rapid.skills.cli",
+    "rapid.agent.cli",
 )
 # Modules with `register_bench(bench_subparsers)`.
 BENCH_MODULES: tuple[str, ...] = (
@@ -34,6 +35,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "rapid.sequencing.cli",
     "rapid.perception.cli",
     "rapid.skills.cli",
+    "rapid.agent.cli",
 )
 
 

@@ -1,0 +1,151 @@
+"""Run a smolagents `ToolCallingAgent` on the cell, in Tool mode or MCP mode.
+
+- Tool mode: the explicit tools (`rapid.agent.smol_tools`) in-process.
+- MCP mode: smolagents' `MCPClient` (mcpadapt) connected to the cell's MCP server (`generic`
+  profile by default: the ROS 2-bridge-style services) over streamable HTTP or stdio.
+
+`run_agent` returns what the agent did and said (`AgentRun`); judging it against the world is the
+benchmark's business (`rapid.agent.bench`), never the agent's claim.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from rapid.agent.toolbox import CellTools
+from rapid.errors import ValidationError
+
+__all__ = ["AgentRun", "run_agent", "MODES", "INSTRUCTIONS", "claims_success"]
+
+MODES = ("tool", "mcp")
+
+INSTRUCTIONS = (
+    "You control a robot cell that disassembles an EV battery pack. World frame: x forward along "
+    "the gantry rail, y left, z up, metres. Use the tools; check results; report honestly what "
+    "the cell reported. A part is removed only when the cell's sensors confirmed it."
+)
+
+_FAILURE_WORDS = (
+    "fail",
+    "could not",
+    "couldn't",
+    "cannot",
+    "can't",
+    "unable",
+    "not removed",
+    "refused",
+)
+
+
+def claims_success(answer: str | None) -> bool:
+    """Whether a final answer claims the task done (no admission of failure in it)."""
+    if not answer:
+        return False
+    a = str(answer).lower()
+    return not any(w in a for w in _FAILURE_WORDS)
+
+
+@dataclass
+class AgentRun:
+    """What the agent did: final answer, state (`success` = it gave a final answer,
+    `max_steps_error`), steps, tool calls, tokens and wall time [s]."""
+
+    answer: str | None
+    state: str
+    steps: int
+    tool_calls: list[dict[str, Any]] = field(default_factory=list)
+    input_tokens: int | None = None
+    output_tokens: int | None = None
+    wall_s: float = 0.0
+    error: str | None = None
+
+    @property
+    def claimed_success(self) -> bool:
+        return self.state == "success" and claims_success(self.answer)
+
+
+def _run(agent, task: str, max_steps: int) -> AgentRun:
+    from smolagents.memory import ActionStep
+
+    t0 = time.perf_counter()
+    error = None
+    try:
+        res = agent.run(task, max_steps=max_steps, return_full_result=True)
+        answer, state = res.output, res.state
+        tin = res.token_usage.input_tokens if res.token_usage else None
+        tout = res.token_usage.output_tokens if res.token_usage else None
+    except Exception as exc:  # noqa: BLE001 - a model/back-end failure is a result here
+        answer, state, tin, tout, error = None, "error", None, None, f"{type(exc).__name__}: {exc}"
+    wall = time.perf_counter() - t0
+    steps = [s for s in agent.memory.steps if isinstance(s, ActionStep)]
+    calls = []
+    for s in steps:
+        for tc in s.tool_calls or []:
+            calls.append({"step": s.step_number, "name": tc.name, "arguments": tc.arguments})
+    if tin is None and steps and all(s.token_usage for s in steps):
+        tin = sum(s.token_usage.input_tokens for s in steps)
+        tout = sum(s.token_usage.output_tokens for s in steps)
+    return AgentRun(
+        answer=None if answer is None else str(answer),
+        state=state,
+        steps=len(steps),
+        tool_calls=calls,
+        input_tokens=tin,
+        output_tokens=tout,
+        wall_s=wall,
+        error=error,
+    )
+
+
+def run_agent(
+    task: str,
+    model,
+    *,
+    mode: str = "tool",
+    tools: CellTools | None = None,
+    mcp_server: dict[str, Any] | Any | None = None,
+    max_steps: int = 30,
+) -> AgentRun:
+    """Run `model` on `task`.
+
+    Args:
+        task: the instruction in plain language.
+        model: a smolagents `Model` (`rapid.agent.backends.make_model`).
+        mode: "tool" (needs `tools`) or "mcp" (needs `mcp_server`: mcpadapt server parameters,
+            e.g. `{"url": ".../mcp", "transport": "streamable-http", "headers": {...}}` or an
+            `mcp.StdioServerParameters`).
+        max_steps: the agent's step budget.
+    """
+    from smolagents import LogLevel, ToolCallingAgent
+
+    if mode not in MODES:
+        raise ValidationError(f"mode must be one of {MODES}, got {mode!r}", path="mode")
+    if mode == "tool":
+        if tools is None:
+            raise ValidationError("tool mode needs the cell's tools", path="tools")
+        from rapid.agent.smol_tools import smolagents_tools
+
+        agent = ToolCallingAgent(
+            tools=smolagents_tools(tools),
+            model=model,
+            instructions=INSTRUCTIONS,
+            verbosity_level=LogLevel.OFF,
+            max_steps=max_steps,
+        )
+        return _run(agent, task, max_steps)
+    if mcp_server is None:
+        raise ValidationError("mcp mode needs the MCP server's parameters", path="mcp_server")
+    from smolagents import MCPClient
+
+    params = dict(mcp_server) if isinstance(mcp_server, dict) else mcp_server
+    with MCPClient(params, structured_output=False) as mcp_tools:
+        agent = ToolCallingAgent(
+            tools=list(mcp_tools),
+            model=model,
+            instructions=INSTRUCTIONS,
+            verbosity_level=LogLevel.OFF,
+            max_steps=max_steps,
+        )
+        return _run(agent, task, max_steps)
