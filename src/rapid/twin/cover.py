@@ -17,10 +17,12 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.twin.appearance import nominal_height_m
 
-__all__ = ["CoverGeometry", "cover_geometry", "FLANGE_WIDTH_M", "SHEET_M"]
+__all__ = ["CoverGeometry", "cover_geometry", "FLANGE_WIDTH_M", "PERIMETER_SEARCH_M", "SHEET_M"]
 
 FLANGE_WIDTH_M = 0.05
-"""Width of the cover's perimeter flange [m]."""
+"""Narrowest perimeter flange of the cover (and the tray's rim width) [m]."""
+PERIMETER_SEARCH_M = 0.15
+"""Parts this close to the outline, at the pack's height, sit on the flange [m]."""
 SHEET_M = 0.0015
 """Sheet thickness of the cover [m]."""
 _DEFAULT_DROP_M = 0.012
@@ -65,10 +67,12 @@ class CoverGeometry:
         )
 
     def is_under(self, p_battery: np.ndarray) -> bool:
-        """Whether a point lies inside the pack, below the cover's panel [m]."""
+        """Whether a point lies inside the pack under the cover: within the panel's footprint and
+        nearer the module tops than the cover's surface [m]."""
         hx, hy = self.panel_half_extents
         p = np.asarray(p_battery, dtype=float)
-        return bool(abs(p[0]) < hx and abs(p[1]) < hy and p[2] < self.top_z - 0.004)
+        mid = 0.5 * (self.interior_z + min(self.flange_z, self.top_z))
+        return bool(abs(p[0]) < hx and abs(p[1]) < hy and p[2] < mid)
 
     def surface_z(self, x: float, y: float) -> float | None:
         """Height of the cover's top surface at (x, y) (None: off the pack) [m]."""
@@ -82,23 +86,28 @@ class CoverGeometry:
 
 
 def cover_geometry(spec: CellSpec, parts: Sequence[tuple[str, np.ndarray]]) -> CoverGeometry:
-    """The cover for a pack outline and the parts' (label, nominal `T_battery_part`): the flange
-    is the median height of the seats (part top minus the label's height) in the perimeter band."""
+    """The cover for a pack outline and the parts' (look, nominal `T_battery_part`).
+
+    Perimeter parts are those within `PERIMETER_SEARCH_M` of the outline at about the pack's
+    height. The flange is as wide as needed to carry all of them (at least `FLANGE_WIDTH_M`, the
+    farthest one plus 2 cm clearance to the panel's wall) at the median height of their seats
+    (part top minus the look's height); its lip reaches past the outline as far as they do.
+    """
     L, W, H = spec.battery.size_m
-    probe = CoverGeometry(L, W, H, H - _DEFAULT_DROP_M, FLANGE_WIDTH_M, H - 0.06)
-    band_z, under_z, overhang = [], [], [0.0]
+    seats, inset, overhang, under_z = [], [FLANGE_WIDTH_M - 0.02], [0.0], []
     for label, T in parts:
         p = np.asarray(T, dtype=float)[:3, 3]
         z_seat = p[2] - nominal_height_m(label)
-        if probe.in_flange_band(p) and H - 0.05 <= z_seat <= H + 0.005:
-            band_z.append(z_seat)
-            overhang.append(max(abs(p[0]) - 0.5 * L, abs(p[1]) - 0.5 * W))
-        elif probe.is_under(p) and z_seat < H - 0.02:
+        from_edge = min(0.5 * L - abs(p[0]), 0.5 * W - abs(p[1]))
+        if -_MAX_LIP_M <= from_edge <= PERIMETER_SEARCH_M and H - 0.05 <= z_seat <= H + 0.005:
+            seats.append(z_seat)
+            inset.append(from_edge)
+            overhang.append(-from_edge)
+        elif from_edge > PERIMETER_SEARCH_M and z_seat < H - 0.02:
             under_z.append(z_seat)
-    flange_z = float(np.median(band_z)) if band_z else H - _DEFAULT_DROP_M
+    flange_z = float(np.median(seats)) if seats else H - _DEFAULT_DROP_M
     flange_z = min(flange_z, H - 0.004)
+    width = float(np.clip(max(inset) + 0.02, FLANGE_WIDTH_M, 0.2))
     interior_z = float(np.median(under_z)) if under_z else H - 0.06
-    lip = float(np.clip(max(overhang) + 0.012, 0.0, _MAX_LIP_M)) if band_z else 0.0
-    return CoverGeometry(
-        L, W, H, flange_z, FLANGE_WIDTH_M, min(interior_z, flange_z - 0.01), lip_m=lip
-    )
+    lip = float(np.clip(max(overhang) + 0.012, 0.0, _MAX_LIP_M)) if seats else 0.0
+    return CoverGeometry(L, W, H, flange_z, width, min(interior_z, flange_z - 0.01), lip_m=lip)

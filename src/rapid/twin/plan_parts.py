@@ -4,8 +4,8 @@ A plan's parts map onto the twin's looks (`rapid.twin.appearance`) by label, the
 (`"large screw"` -> a hex flange bolt, `"module screw"` -> an interior screw, any `busbar` -> a
 copper bar, `kind=cover` -> the top cover itself). Parts with a pose keep it (`battery` frame).
 
-Parts without a pose (the inside of the pack, "to be registered by a scan") still need a true
-place in the twin: `interior_layout` puts them on a deterministic layout inside the pack, under the
+Parts without a pose on the cover take a mirrored sibling's place (see `nominal_parts`); parts
+without a pose inside the pack ("to be registered by a scan") still need a true place in the twin: `interior_layout` puts them on a deterministic layout inside the pack, under the
 cover — modules in a grid, module screws on the module joints, interconnects across them, the
 large busbars and cables along the middle, harnesses beside them. The layout is nominal; the world
 adds its placement error on top as for every other part. Frames: `battery`; units: m.
@@ -68,31 +68,78 @@ def look_of(label: str, kind: str | None = None) -> str:
 
 
 def nominal_parts(spec: CellSpec, plan, *, seed: int = 0) -> list[NominalPart]:
-    """The plan's parts as `NominalPart`s: posed parts at their pose, the rest laid out inside.
-    `seed` is unused by the (deterministic) layout and kept for symmetry with the world."""
+    """The plan's parts as `NominalPart`s (see the module docstring).
+
+    Parts of the steps before the one that removes the top cover are on the cover; the later
+    steps' parts are inside the pack. An on-cover part without a pose takes the mirror image
+    (across the pack's long axis) of a posed part of its step that has no partner there — the
+    cover's fastener patterns are symmetric; inside parts go on `interior_layout`. `seed` is
+    unused (the layout is deterministic) and kept for symmetry with the world."""
     del seed
-    posed: list[NominalPart] = []
+    steps = [step.id for step in plan.steps]
+    cover_step = next(
+        (
+            step.id
+            for step, part in plan.iter_parts()
+            if look_of(part.label, getattr(part.kind, "value", part.kind)) == "top cover"
+        ),
+        None,
+    )
+    cover_at = steps.index(cover_step) if cover_step is not None else None
+    out: list[NominalPart] = []
     unposed: list[tuple[str, str, str, str | None]] = []  # id, label, look, step
+    on_cover_unposed: list[tuple] = []
     for step, part in plan.iter_parts():
         kind = getattr(part.kind, "value", part.kind)
         look = look_of(part.label, kind)
+        under = None if cover_at is None else steps.index(step.id) > cover_at
         if look == "top cover":
             T = part.pose.matrix() if part.pose is not None else np.eye(4)
-            posed.append(NominalPart(part.id, part.label, T, step.id, under_cover=False, look=look))
+            out.append(NominalPart(part.id, part.label, T, step.id, under_cover=False, look=look))
         elif part.pose is not None:
-            posed.append(
+            out.append(
                 NominalPart(
                     part.id,
                     part.label,
                     part.pose.matrix(),
                     step.id,
+                    under_cover=under,
                     look=look,
                     thread=_thread(part, look),
                 )
             )
+        elif under is False:
+            on_cover_unposed.append((step, part, look))
         else:
             unposed.append((part.id, part.label, look, step.id))
-    return posed + interior_layout(spec, unposed)
+    for step, part, look in on_cover_unposed:
+        T = _mirror_slot(spec, [p for p in out if p.step_id == step.id])
+        if T is None:
+            unposed.append((part.id, part.label, look, step.id))
+            continue
+        out.append(
+            NominalPart(
+                part.id, part.label, T, step.id, under_cover=False, look=look,
+                thread=_thread(part, look),
+            )
+        )  # fmt: skip
+    return out + interior_layout(spec, unposed)
+
+
+def _mirror_slot(spec: CellSpec, siblings: list[NominalPart]) -> np.ndarray | None:
+    """The mirror (y -> -y) of the sibling whose mirror image is farthest from every sibling."""
+    if not siblings:
+        return None
+    pts = np.array([p.T_battery_part[:3, 3] for p in siblings])
+    best, best_d = None, 0.03  # a mirror within 3 cm of a sibling is taken already
+    for p in siblings:
+        m = p.T_battery_part.copy()
+        m[1, 3] = -m[1, 3]
+        d = float(np.min(np.linalg.norm(pts[:, :2] - m[:2, 3], axis=1)))
+        if d > best_d:
+            best, best_d = m, d
+    del spec
+    return best
 
 
 def _thread(part, look: str) -> ThreadSpec | None:

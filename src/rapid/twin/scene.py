@@ -31,7 +31,7 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.geometry import invert, matrix_to_quat, translation
 from rapid.twin.appearance import FINISH_MATERIAL, Shape
-from rapid.twin.cover import SHEET_M, CoverGeometry
+from rapid.twin.cover import FLANGE_WIDTH_M, SHEET_M, CoverGeometry
 from rapid.twin.gl import ensure_gl_backend
 from rapid.twin.world import PRESENT_STATES, GroundTruth, World
 
@@ -250,6 +250,7 @@ class TwinScene:
         self._cover_geometry = g
         hx, hy = 0.5 * g.length_m, 0.5 * g.width_m
         fw = g.flange_width_m
+        rim = FLANGE_WIDTH_M  # the tray's rim; the cover's flange may reach further in
         rim_top = g.flange_z - SHEET_M
         tray, module = self._look("tray"), self._look("module")
         ident = [1.0, 0.0, 0.0, 0.0]
@@ -268,10 +269,10 @@ class TwinScene:
         zc = 0.5 * (rim_top + g.interior_z)
         for i, (px, py, sx, sy) in enumerate(
             (
-                (0, hy - fw / 2, hx, fw / 2),
-                (0, -hy + fw / 2, hx, fw / 2),
-                (hx - fw / 2, 0, fw / 2, hy - fw),
-                (-hx + fw / 2, 0, fw / 2, hy - fw),
+                (0, hy - rim / 2, hx, rim / 2),
+                (0, -hy + rim / 2, hx, rim / 2),
+                (hx - rim / 2, 0, rim / 2, hy - rim),
+                (-hx + rim / 2, 0, rim / 2, hy - rim),
             )
         ):
             self._visual(

@@ -74,6 +74,9 @@ class PartState(StrEnum):
     SEIZED = "seized"
 
 
+SINK_TOLERANCE_M = 0.006
+"""A part whose plan pose sinks it deeper than this into the cover is lifted onto it [m]."""
+
 PRESENT_STATES = frozenset({PartState.FASTENED, PartState.LOOSE, PartState.SEIZED})
 
 
@@ -336,7 +339,6 @@ class World:
         # position error in the battery frame (the surface), tilt about the part's own axes
         T_err_pos = translation(dx, dy, dz)
         T_battery_seat = T_err_pos @ T_nominal @ rot_x(float(tx)) @ rot_y(float(ty))
-        T_world_seat = self._T_world_battery @ T_battery_seat
         look = part.look_name
         thread = part.thread if part.thread is not None else thread_for(look)
         breakaway = math.inf
@@ -345,6 +347,15 @@ class World:
         under = part.under_cover
         if under is None:
             under = self._cover_geometry.is_under(T_nominal[:3, 3])
+        appearance = appearance_for(look, _rng(self.seed, "look", part.part_id), size_m=part.size_m)
+        if not under:
+            # a part the plan puts inside the cover's sheet (a pose taken from its hole, say)
+            # sits on the sheet: its top one part-height above the surface
+            x, y, z_top = T_battery_seat[:3, 3]
+            surface = self._cover_geometry.surface_z(float(x), float(y))
+            if surface is not None and z_top - appearance.height_m < surface - SINK_TOLERANCE_M:
+                T_battery_seat[2, 3] = surface + appearance.height_m
+        T_world_seat = self._T_world_battery @ T_battery_seat
         return PartTruth(
             part_id=part.part_id,
             label=part.label,
@@ -354,9 +365,7 @@ class World:
             T_world_part=T_world_seat,
             T_world_seat=T_world_seat,
             T_battery_nominal=T_nominal,
-            appearance=appearance_for(
-                look, _rng(self.seed, "look", part.part_id), size_m=part.size_m
-            ),
+            appearance=appearance,
             thread=thread,
             turns_out=0.0,
             breakaway_torque_nm=breakaway,

@@ -216,3 +216,35 @@ def test_robot_code_never_reads_the_ground_truth():
             offenders.append(rel)
     assert not offenders, f"robot code reads the twin's ground truth: {offenders}"
     assert _TRUTH_TOOLS.search("perception/bench.py") and not _TRUTH_TOOLS.search("skills/scan.py")
+
+
+def test_cover_steps_sit_on_the_cover_and_later_steps_inside(spec, plan):
+    """Steps before the cover's are on it (the unposed 8th large screw mirrors a sibling that has
+    no partner); nothing on the cover is sunk into its sheet."""
+    truth = World.from_plan(spec, plan, seed=0, config=WorldConfig.exact()).ground_truth()
+    large = [p for p in truth.parts.values() if p.step_id == "s01"]
+    assert len(large) == 8 and not any(p.under_cover for p in large)
+    eighth = truth.parts["s01.large_screw08"]
+    mirrored = [
+        p
+        for p in large
+        if p is not eighth
+        and abs(p.T_battery_nominal[1, 3] + eighth.T_battery_nominal[1, 3]) < 1e-9
+    ]
+    assert (
+        mirrored
+        and abs(mirrored[0].T_battery_nominal[0, 3] - eighth.T_battery_nominal[0, 3]) < 1e-9
+    )
+    xy = np.array([p.T_battery_nominal[:2, 3] for p in large])
+    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(8)
+    assert gaps.min() > 0.03  # not on top of another one
+    g = truth.cover.geometry
+    for p in truth.parts.values():
+        if p.under_cover or p.look == "top cover":
+            continue
+        pb = invert(truth.T_world_battery) @ p.T_world_seat
+        surface = g.surface_z(pb[0, 3], pb[1, 3])
+        assert surface is not None, p.part_id
+        assert pb[2, 3] - p.appearance.height_m >= surface - 0.0061, p.part_id
+    steps_after = {s.id for s in plan.steps[3:]}
+    assert all(p.under_cover for p in truth.parts.values() if p.step_id in steps_after)
