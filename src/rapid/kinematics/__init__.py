@@ -16,7 +16,8 @@ from rapid.kinematics.gantry import (
     IKResult,
     IKWeights,
 )
-from rapid.kinematics.jacobian import jacobian, manipulability
+from rapid.kinematics.jacobian import jacobian, manipulability, ur_gantry_manipulability
+from rapid.kinematics.kdl_baseline import KdlNrJlSolver, KdlResult
 from rapid.kinematics.ur_ik import URAnalyticIK, nearest_representatives, ur_ik, ur_ik_batch
 
 __all__ = [
@@ -26,6 +27,8 @@ __all__ = [
     "IKFilters",
     "IKResult",
     "IKWeights",
+    "KdlNrJlSolver",
+    "KdlResult",
     "URAnalyticIK",
     "arm_link_transforms",
     "check_q",
@@ -36,5 +39,6 @@ __all__ = [
     "manipulability",
     "nearest_representatives",
     "ur_ik",
+    "ur_gantry_manipulability",
     "ur_ik_batch",
 ]
