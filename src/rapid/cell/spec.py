@@ -272,7 +272,12 @@ class SafetySpec(_Spec):
     contact_force_n: float = Field(10.0, gt=0, description="down-force while unscrewing [N]")
     max_force_n: float = Field(60.0, gt=0, description="force above which motion is aborted [N]")
     min_wrist_plate_clearance_m: float = Field(
-        0.65, gt=0, description="wrist centre below the gantry plate by at least this [m]"
+        0.65,
+        gt=0,
+        description=(
+            "least Euclidean distance from the wrist centre (joints 5 and 6 meet) to the centre of "
+            "the plate's underside, as in the research cell's IK filter [m]"
+        ),
     )
 
 
