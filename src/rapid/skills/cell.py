@@ -100,6 +100,11 @@ class Cell:
             raise WorkspaceViolation(why)
         q0 = self.arm.joint_positions() if q_from is None else q_from
         res = self.ik().solve(T_world_tcp, q0)
+        if not res:  # beyond the candidates' window: centre them on the target instead
+            q1 = np.array(q0, dtype=float)
+            x = float(np.asarray(T_world_tcp)[0, 3]) - self.spec.gantry.origin.position.x
+            q1[0] = float(np.clip(x, 0.0, self.spec.gantry.travel_m))
+            res = self.ik().solve(T_world_tcp, q1)
         if not res:
             raise UnreachableError(
                 f"no valid joint solution for the TCP at {np.round(T_world_tcp[:3, 3], 4).tolist()}"

@@ -412,6 +412,7 @@ class RemovalSkills:
         refined head position in `world`, why not)."""
         sp = self.servo_params
         cell = self.cell
+        z_head = float(target.p_world[2])
         _, q = self._camera_view_pose(target.p_world)
         cell.move_to_joints(q)
         for it in range(sp.max_iterations):
@@ -422,7 +423,10 @@ class RemovalSkills:
             det, u, v = found
             K = frame.intrinsics
             x, y = (u - K.cx) / K.fx, (v - K.cy) / K.fy
-            b = det.box_xyxy.astype(int)
+            # median depth over the central half of the box (the head, not the cover around it)
+            bx = det.box_xyxy
+            cu, cv, hw, hh = u + 0.5, v + 0.5, (bx[2] - bx[0]) / 4, (bx[3] - bx[1]) / 4
+            b = np.array([cu - hw, cv - hh, cu + hw + 1, cv + hh + 1]).astype(int)
             patch = frame.depth_m[max(b[1], 0) : b[3], max(b[0], 0) : b[2]]
             z = patch[patch > 0]
             if z.size < 3:
@@ -430,7 +434,11 @@ class RemovalSkills:
             Z = float(np.median(z))
             e = np.array([x, y])
             T_wc = frame.T_world_camera
-            p_head = T_wc[:3, :3] @ np.array([x * Z, y * Z, Z]) + T_wc[:3, 3]
+            # the head's position: the ray through the feature meets the head's height from the
+            # scan (depth only sets the interaction matrix; a stray depth cannot move the target)
+            ray = T_wc[:3, :3] @ np.array([x, y, 1.0])
+            t_hit = (z_head - T_wc[2, 3]) / ray[2] if abs(ray[2]) > 1e-6 else Z
+            p_head = T_wc[:3, 3] + ray * t_hit
             target.reference_area_px = self._area(det) * (Z / sp.standoff_m) ** 2
             if float(np.linalg.norm(e)) * K.fx <= sp.tol_px:
                 return True, p_head, ""
