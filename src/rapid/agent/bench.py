@@ -172,7 +172,7 @@ def run_trial(
             rec = reconcile(recorded, truth)
             excursions = judge.excursions
 
-    detail: dict[str, Any] = {"tool_calls": len(run.tool_calls)}
+    detail: dict[str, Any] = {"tool_calls": run.tool_calls}
     if task == "move":
         asked = np.array([MOVE_M if trial % 2 == 0 else -MOVE_M, 0.0, 0.0])
         moved = tcp1 - tcp0

@@ -336,7 +336,9 @@ class CellTools:
     def _remove_parts(self, part_ids: Any) -> str:
         if isinstance(part_ids, str):
             part_ids = [part_ids]
-        if not isinstance(part_ids, list | tuple) or not all(isinstance(p, str) for p in part_ids):
+        if not isinstance(part_ids, list | tuple) or not all(
+            isinstance(p, str) and p.strip() for p in part_ids
+        ):
             raise ValidationError("part_ids must be a list of part id strings", path="part_ids")
         if not part_ids:
             raise ValidationError("part_ids is empty: give at least one part id", path="part_ids")
