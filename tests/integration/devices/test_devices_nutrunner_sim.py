@@ -58,7 +58,9 @@ def test_removing_a_fastener_gives_the_physical_current_profile(nutrunner, nr_si
     quasi_static = (breakaway + p.friction_nm) / p.k_t
     after_inrush = (t > 0.02) & (t < t_out - t0)
     k_peak = int(np.argmax(np.where(after_inrush, i, -1.0)))
-    assert 0.6 * quasi_static <= i[k_peak] <= 1.05 * quasi_static
+    assert 0.7 * quasi_static <= i[k_peak] <= 1.05 * quasi_static
+    trough = i[(t > 0.0) & (t < t[k_peak])][-int(0.03 * 500) :].min()  # before the wind-up
+    assert i[k_peak] > 1.2 * trough
     assert fastener.peak_torque_nm == pytest.approx(breakaway, rel=0.05)
     # run-out: after the peak the current falls, ending near no-load as the thread runs out
     late = (t > t_out - t0 - 0.08) & (t < t_out - t0 - 0.02)

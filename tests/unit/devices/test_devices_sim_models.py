@@ -105,7 +105,7 @@ def test_seized_fastener_draws_the_stall_current_and_does_not_turn():
     f = ThreadedFastener(breakaway_nm=100.0, seized=True)
     m.engage(f)
     m.drive(True, 0.5, True)
-    out = spin(m, 1.0)
+    out = spin(m, 2.5)  # the motor winds the engagement up until it stalls
     assert out[-1, 0] == pytest.approx(0.5 * p.stall_current_a, rel=1e-3)
     assert abs(out[-1, 1]) < 1e-2 and f.state is FastenerState.HELD and f.turned_rad == 0.0
 
@@ -132,7 +132,7 @@ def test_tightening_a_seated_fastener_stalls():
     m = NutRunnerModel(MotorParams(sensor_noise_a=0.0))
     m.engage(f)
     m.drive(True, 0.5, False)  # clockwise against a tight fastener
-    spin(m, 1.0)
+    spin(m, 2.5)
     assert abs(m.omega) < 1e-2 and not f.removed and f.turned_rad == 0.0
 
 

@@ -58,7 +58,9 @@ class ThreadedFastener(FastenerLoad):
     break-away (default 30 % of break-away) [Nm], falling linearly to 0 over the thread;
     thread_length_m / pitch_m: engaged thread and pitch [m] (turns to remove = length / pitch);
     seized: it never breaks away; play_rad: socket-on-hex backlash [rad]; stiffness_nm_rad and
-    damping_nm_s_rad: the elastic engagement in series with it.
+    damping_nm_s_rad: the elastic engagement in series with it, lumped (extension, gearbox, clutch,
+    joint); the default makes the wind-up to break-away take tens of milliseconds, so the rise on
+    engagement stands apart from the motor's in-rush.
     """
 
     breakaway_nm: float = 25.0
@@ -67,8 +69,8 @@ class ThreadedFastener(FastenerLoad):
     pitch_m: float = 0.00125
     seized: bool = False
     play_rad: float = 0.3
-    stiffness_nm_rad: float = 12.0
-    damping_nm_s_rad: float = 0.5
+    stiffness_nm_rad: float = 5.0
+    damping_nm_s_rad: float = 0.2
     turned_rad: float = field(default=0.0, init=False)
     state: FastenerState = field(default=FastenerState.HELD, init=False)
     peak_torque_nm: float = field(default=0.0, init=False)
