@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import statistics
 import tempfile
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -338,7 +337,3 @@ def plot_boxes(results: list[TrialResult], path: Path) -> list[Path]:
         plt.close(fig)
         written.append(out)
     return written
-
-
-def wall_now() -> float:
-    return time.perf_counter()
