@@ -3,7 +3,9 @@
 Pairs: TCP positions uniform over the pack's footprint (shrunk by `edge_m`), `z_range_m` above its
 top, the socket pointing down within `tilt_deg` and a uniform yaw; the start configuration is the
 best collision-free `GantryIK` solution from home, the goal a pose. A pair whose start or goal has no
-collision-free IK solution is redrawn (the research drew reachable pairs too). Each planner plans
+collision-free IK solution is redrawn (the research drew reachable pairs too). A nut-runner's
+socket is symmetric about its axis, so a task's yaw is free; `yaw_deg` bounds the goals' yaw about
+home's (180: any yaw). Each planner plans
 every pair; reported per planner: success rate, mean / median plan time (planning, timing and the
 final check), mean TCP path length and mean trajectory duration over its successes, beside the
 paper's figures (`PAPER`). The seed fixes the pairs and OMPL's generator.
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import math
 import statistics
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -38,6 +41,7 @@ class PlannerRow:
     success_rate: float
     mean_s: float
     median_s: float
+    median_cpu_s: float
     tcp_path_m: float
     duration_s: float
     solved: int
@@ -75,7 +79,7 @@ def sample_pairs(
     *,
     z_range_m: tuple[float, float] = (0.05, 0.35),
     tilt_deg: float = 15.0,
-    yaw_deg: float = 180.0,
+    yaw_deg: float = 30.0,
     edge_m: float = 0.05,
     max_draws: int = 50,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -131,6 +135,7 @@ def run_motion_bench(
     *,
     planners: tuple[str, ...] = PLANNERS,
     timeout_s: float = 5.0,
+    yaw_deg: float = 30.0,
     progress: Callable[[str, int], None] | None = None,
 ) -> tuple[list[PlannerRow], dict]:
     """Run every planner on the same `pairs` random pairs. Returns rows and details (per-pair
@@ -139,19 +144,22 @@ def run_motion_bench(
 
     seed_ompl(seed)
     mp = MotionPlanner(spec)
-    cases = sample_pairs(mp, pairs, seed)
+    cases = sample_pairs(mp, pairs, seed, yaw_deg=yaw_deg)
     solved: dict[str, np.ndarray] = {}
     rows = []
     for name in planners:
-        times, lengths, durations, ok = [], [], [], np.zeros(len(cases), dtype=bool)
+        times, cpus, lengths, durations = [], [], [], []
+        ok = np.zeros(len(cases), dtype=bool)
         fallbacks = 0
         for i, (q_s, T_g) in enumerate(cases):
+            c0 = time.process_time()
             try:
                 plan = mp.plan(q_s, T_g, name, timeout_s=timeout_s)
             except PlanningError:
-                times.append(float("nan"))
+                pass
             else:
                 ok[i] = True
+                cpus.append(time.process_time() - c0)
                 times.append(plan.plan_time_s)
                 lengths.append(plan.tcp_path_m)
                 durations.append(plan.duration_s)
@@ -159,13 +167,14 @@ def run_motion_bench(
             if progress:
                 progress(name, i + 1)
         solved[name] = ok
-        good = [t for t, s in zip(times, ok, strict=True) if s]
+        nan = float("nan")
         rows.append(
             PlannerRow(
                 planner=name,
                 success_rate=float(ok.mean()) if len(ok) else 0.0,
-                mean_s=statistics.fmean(good) if good else float("nan"),
-                median_s=statistics.median(good) if good else float("nan"),
+                mean_s=statistics.fmean(times) if times else nan,
+                median_s=statistics.median(times) if times else nan,
+                median_cpu_s=statistics.median(cpus) if cpus else nan,
                 tcp_path_m=statistics.fmean(lengths) if lengths else float("nan"),
                 duration_s=statistics.fmean(durations) if durations else float("nan"),
                 solved=int(ok.sum()),

@@ -64,7 +64,8 @@ class CollisionModel:
         cover: whether the pack's top cover is in place.
         margin_m: clearance below which a pair counts as colliding [m].
         resolution_m: largest robot-point displacement between segment samples [m]; defaults to
-            `margin_m` (which makes the segment check continuous, see the module docstring).
+            `margin_m` (which makes the segment check continuous, see the module docstring), or
+            `DEFAULT_MARGIN_M` for a zero margin.
         parts_collide: whether part primitives are obstacles.
 
     Not thread-safe (one `MjData`); make one per thread.
@@ -82,7 +83,8 @@ class CollisionModel:
     ) -> None:
         if not (math.isfinite(margin_m) and margin_m >= 0):
             raise ValueError(f"margin_m must be finite and >= 0, got {margin_m}")
-        resolution_m = margin_m if resolution_m is None else resolution_m
+        if resolution_m is None:
+            resolution_m = margin_m if margin_m > 0 else DEFAULT_MARGIN_M
         if not (math.isfinite(resolution_m) and resolution_m > 0):
             raise ValueError(f"resolution_m must be finite and > 0, got {resolution_m}")
         self.spec = spec
@@ -93,6 +95,11 @@ class CollisionModel:
         m = self.model
         # MuJoCo adds the two geoms' margins for a pair: half each gives `margin_m` per pair.
         m.geom_margin[:] = 0.5 * self.margin_m
+        # MuJoCo's midphase (bounding-volume trees of multi-geom bodies) culls pairs by the
+        # compiled, margin-free boxes, which would drop pairs closer than the margin but not
+        # touching; grow every box by its geom's margin so the margin holds for every pair.
+        m.geom_aabb[:, 3:] += 0.5 * self.margin_m
+        m.bvh_aabb[:, 3:] += 0.5 * self.margin_m
         if not parts_collide:
             m.geom_contype[m.geom_contype == PART_CONTYPE] = 0
         self.data = mujoco.MjData(m)

@@ -79,8 +79,8 @@ class StraightLine:
         spec: CellSpec,
         ik: GantryIK | None = None,
         *,
-        step_m: float = 0.01,
-        step_rad: float = math.radians(2.0),
+        step_m: float = 0.02,
+        step_rad: float = math.radians(4.0),
         max_joint_step: float = 0.15,
     ) -> None:
         self.spec = spec
