@@ -1,8 +1,7 @@
-"""`rapid demo`: a short real sequence on the foundation (until the twin's demo replaces it).
+"""`rapid demo`: the main job on a fresh twin pack (scan, register, remove steps 1-2 of the cover).
 
-Creates the Hyundai Ioniq 5 plan from its template, saves it as JSON, imports it into a fresh store
-(`out/demo/rapid.sqlite` by default) and shows the stored plan: 12 steps; 8 and 68 fasteners in
-steps 1 and 2.
+The body lives in `rapid.skills.demo` (`run_demo`); this module keeps the command's registration.
+Writes the store, `report.md`, `report.json` and `cover_map.png` into `--out`.
 """
 
 from __future__ import annotations
@@ -17,50 +16,36 @@ DEFAULT_DEMO_DIR = "out/demo"
 
 def register(sub: argparse._SubParsersAction) -> None:
     demo = sub.add_parser(
-        "demo", help="create the Ioniq 5 plan, store it in a fresh store, show it"
+        "demo", help="scan a fresh twin pack and remove the top cover's fasteners (steps 1-2)"
     )
     demo.add_argument(
         "--out", default=DEFAULT_DEMO_DIR, help=f"output folder (default: {DEFAULT_DEMO_DIR})"
     )
-    demo.set_defaults(handler=lambda args: run_demo(Path(args.out)))
+    demo.add_argument("--seed", type=int, default=0, help="twin pack seed (default 0)")
+    demo.add_argument("--resume", action="store_true", help="continue the store in --out")
+    demo.add_argument("--steps", default="s01,s02", help="steps to run (default s01,s02)")
+    demo.add_argument("--strategy", default="servo_retry",
+                      choices=["taught", "vision", "servo", "servo_retry"])  # fmt: skip
+    demo.add_argument("--max-parts", type=int, default=None, help="at most N parts per step")
+    demo.add_argument("--interactive", action="store_true", help="ask the operator on the terminal")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bar")
+    demo.set_defaults(handler=_handler)
 
 
-def _fresh(db: Path) -> None:
-    for suffix in ("", "-wal", "-shm"):
-        Path(f"{db}{suffix}").unlink(missing_ok=True)
+def _handler(args) -> int:
+    return run_demo(
+        Path(args.out),
+        seed=args.seed,
+        resume=args.resume,
+        steps=tuple(s.strip() for s in args.steps.split(",") if s.strip()),
+        interactive=args.interactive,
+        max_parts=args.max_parts,
+        strategy=args.strategy,
+        progress=not args.no_progress,
+    )
 
 
-def run_demo(out_dir: Path) -> int:
-    from rapid.cell.spec import CellSpec
-    from rapid.plan.io import save_plan
-    from rapid.plan.models import PartKind
-    from rapid.plan.show import console, plan_table
-    from rapid.plan.templates import ioniq5
-    from rapid.store.store import Store
+def run_demo(out_dir: Path, **kwargs) -> int:
+    from rapid.skills.demo import run_demo as _run
 
-    con = console()
-    spec = CellSpec.default()
-    plan = ioniq5(spec)
-    plan_path = save_plan(plan, out_dir / "ioniq5.plan.json")
-    con.print(f"1. plan from the template 'ioniq5' -> {plan_path}")
-
-    db = out_dir / "rapid.sqlite"
-    _fresh(db)
-    with Store.open(db) as store:
-        pid = store.import_plan(plan, source=str(plan_path), actor="demo")
-        con.print(f"2. imported into a fresh store -> {db} (plan '{pid}')")
-        stored = store.export_plan(pid)
-        check = store.integrity_check()
-        events = len(store.events(plan_id=pid))
-    con.print(f"3. the plan as stored (integrity {check}, {events} event):")
-    con.print(plan_table(stored))
-    for step in stored.steps[:2]:
-        kinds = {k: sum(p.kind == k for p in step.parts) for k in (PartKind.SCREW, PartKind.NUT)}
-        con.print(
-            f"step {step.id} ({step.description}): {sum(p.is_fastener for p in step.parts)} "
-            f"fasteners ({kinds[PartKind.SCREW]} screws, {kinds[PartKind.NUT]} nuts)"
-        )
-    if stored != plan:  # the round trip must be exact
-        con.print("[red]the stored plan differs from the template[/]")
-        return 1
-    return 0
+    return _run(Path(out_dir), **kwargs)

@@ -109,7 +109,8 @@ class Cell:
             raise UnreachableError(
                 f"no valid joint solution for the TCP at {np.round(T_world_tcp[:3, 3], 4).tolist()}"
             )
-        return res.best
+        # the closest valid configuration keeps the arm's family: short, predictable moves
+        return res.q[int(np.argmin(res.joint_distance))]
 
     def move_to_pose(self, T_world_tcp: np.ndarray, *, speed_scale: float = 1.0) -> float:
         """Joint move to the TCP target; returns the planned duration [s] (added to the clock)."""
@@ -117,12 +118,41 @@ class Cell:
         return self.move_to_joints(q, speed_scale=speed_scale)
 
     def move_to_joints(self, q: np.ndarray, *, speed_scale: float = 1.0) -> float:
+        """Synchronised joint move (within the spec's limits; its duration goes to the clock).
+        When the straight joint interpolation would leave the envelope, the TCP goes up
+        `TRANSFER_LIFT_M` first, across in joint space, and down again on straight lines."""
         from rapid.twin.arm import trapezoid_trajectory
 
+        q = np.asarray(q, dtype=float)
         traj = trapezoid_trajectory(self.spec, self.arm.joint_positions(), q, speed_scale)
-        self.arm.execute_trajectory(traj)
+        try:
+            self.arm.execute_trajectory(traj)
+        except WorkspaceViolation:
+            return self._transfer(q, speed_scale)
         self.clock.add(traj.duration_s, "motion")
         return traj.duration_s
+
+    TRANSFER_LIFT_M = 0.15
+
+    def _transfer(self, q: np.ndarray, speed_scale: float) -> float:
+        from rapid.kinematics.fk import fk_tcp
+        from rapid.twin.arm import trapezoid_trajectory
+
+        lift = np.array([0.0, 0.0, self.TRANSFER_LIFT_M])
+        T_now = self.arm.T_world_tcp()
+        T_goal = fk_tcp(self.spec, q)
+        up = T_now.copy()
+        up[:3, 3] = np.minimum(up[:3, 3] + lift, self.spec.workspace.max.array() - 0.01)
+        t = self.move_linear(up, self.spec.safety.max_tcp_speed_m_s * 0.5)
+        above = T_goal.copy()
+        above[:3, 3] = np.minimum(above[:3, 3] + lift, self.spec.workspace.max.array() - 0.01)
+        q_above = self.solve(above)
+        traj = trapezoid_trajectory(self.spec, self.arm.joint_positions(), q_above, speed_scale)
+        self.arm.execute_trajectory(traj)
+        self.clock.add(traj.duration_s, "motion")
+        t += traj.duration_s
+        t += self.move_linear(T_goal, self.spec.safety.max_tcp_speed_m_s * 0.5)
+        return t
 
     def move_linear(self, T_world_tcp: np.ndarray, speed_m_s: float) -> float:
         """Straight TCP line (gantry fixed); returns the distance / speed estimate of its time."""

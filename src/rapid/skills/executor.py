@@ -148,7 +148,7 @@ class Executor:
             if self.scan and self.strategy != Strategy.TAUGHT:
                 need = [p for p in fasteners if p.part.source.value != "vision"]
                 if need:
-                    res = s.scan(step=st.id)
+                    res = s.scan(step=st.id, parts=[p.id for p in fasteners])
                     report.scan = res.as_dict()
             outcomes = self._remove(st, [p.id for p in fasteners])
             report.outcomes.extend(outcomes)

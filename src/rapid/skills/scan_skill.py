@@ -51,9 +51,16 @@ class _AsFastener:
         return out
 
 
-def scan(session, *, region=None, step: str | None = None, height_m: float = 0.40) -> ScanResult:
+def scan(
+    session,
+    *,
+    region=None,
+    step: str | None = None,
+    parts: list[str] | None = None,
+    height_m: float = 0.40,
+) -> ScanResult:
     """Scan `region` (x_min, y_min, x_max, y_max in `battery` [m]; default: around the plan's
-    fasteners of `step`, or the whole top) and register the fasteners in the store."""
+    fasteners of `step` or of `parts`, else the whole top) and register the fasteners seen."""
     from rapid.perception.memory import ObjectMemory
     from rapid.perception.pipeline import save_memory
     from rapid.perception.registration import NominalPart, Observed, register
@@ -66,7 +73,10 @@ def scan(session, *, region=None, step: str | None = None, height_m: float = 0.4
     parts = [
         p
         for p in store.parts(plan_id, step=step)
-        if p.part.is_fastener and p.pose is not None and p.state.value != "removed"
+        if p.part.is_fastener
+        and p.pose is not None
+        and p.state.value != "removed"
+        and (parts is None or p.id in parts)
     ]
     T_wb = spec.T_world_battery()
     if region is None and parts:

@@ -186,14 +186,21 @@ class CellSession:
             self._skills = RemovalSkills(self)
         return self._skills
 
-    def scan(self, region: Sequence[float] | None = None, *, step: str | None = None) -> ScanResult:
+    def scan(
+        self,
+        region: Sequence[float] | None = None,
+        *,
+        step: str | None = None,
+        parts: Sequence[str] | None = None,
+    ) -> ScanResult:
         """Scan the pack (or `region` = (x_min, y_min, x_max, y_max) in `battery` [m]) with the
         wrist camera: detect, lift to 3D, merge in the object memory, register the plan's parts
-        (pose set, source = vision) and store the detections."""
+        (pose set, source = vision) and store the detections. Without `region`, the views cover
+        the fasteners of `step` / `parts` (all when neither is given)."""
         from rapid.skills.scan_skill import scan
 
         self.control.checkpoint()
-        return scan(self, region=region, step=step)
+        return scan(self, region=region, step=step, parts=None if parts is None else list(parts))
 
     def remove_parts(
         self,

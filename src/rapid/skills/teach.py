@@ -13,6 +13,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from rapid.errors import RapidError
 from rapid.geometry import Pose, invert
 from rapid.store.records import StoredPart
 
@@ -45,7 +46,10 @@ def teach_twin(session, part_ids: Iterable[str], *, seed: int = 0) -> list[str]:
             continue
         T_up = T.copy()
         T_up[:3, 3] += [0.0, 0.0, 0.0004]  # resting on the head
-        session.cell.move_to_pose(T_up)
+        try:
+            session.cell.move_to_pose(T_up)
+        except RapidError:
+            continue  # the operator could not jog there (out of reach): not taught
         record_taught(session, pid, operator="twin operator")
         taught.append(pid)
     return taught

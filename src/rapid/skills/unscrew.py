@@ -26,9 +26,10 @@ __all__ = ["UnscrewParams", "judge_current", "CurrentVerdict"]
 class UnscrewParams:
     """Thresholds of the current judgement and the unscrew routine's timing.
 
-    load_a: current above which the socket is turning something (the tool's no-load current is
+    load_a: current above which the socket is turning something, after the start-up in-rush
+    (which ends when the current first falls below it, or at `3 * inrush_s`) (the tool's no-load current is
     ~1.2 A; an M6 running torque of ~3 N m draws ~3.5 A). free_a: below it the motor spins free
-    (no-load plus the sensor's noise and a cammed-out socket's rattle). inrush_s: start-up samples ignored.
+    (no-load plus the sensor's noise and a cammed-out socket's rattle). inrush_s: start-up samples always ignored.
     min_loaded_s: loaded at least this long before free spin counts as a run-out (10 turns of
     M6 take ~0.8 s; a cam-out collapses in tens of ms). free_s: free spin this long ends the
     routine. search_s: no load for this long: nothing engaged. max_s: the routine's time cap.
@@ -37,7 +38,7 @@ class UnscrewParams:
 
     load_a: float = 2.5
     free_a: float = 1.7
-    inrush_s: float = 0.06
+    inrush_s: float = 0.03
     min_loaded_s: float = 0.20
     free_s: float = 0.15
     search_s: float = 1.2
@@ -68,7 +69,7 @@ def judge_current(
     elapsed = float(t[-1])
     if fault == "STALL":
         return CurrentVerdict(Signature.STALL, profile, True)
-    m = t >= params.inrush_s
+    m = t >= _inrush_end(t, i, params)
     if not np.any(m):
         return CurrentVerdict(None, profile, False)
     tt, ii = t[m], i[m]
@@ -90,8 +91,17 @@ def judge_current(
     return CurrentVerdict(None, profile, False, loaded_s)
 
 
+def _inrush_end(t: np.ndarray, i: np.ndarray, params: UnscrewParams) -> float:
+    """When the start-up in-rush is over: the first time the current falls below `load_a`
+    after `inrush_s` (a socket loaded from the start never falls: then `3 * inrush_s`)."""
+    late = np.flatnonzero((t >= params.inrush_s) & (i < params.load_a))
+    if len(late):
+        return float(min(t[late[0]], 3 * params.inrush_s))
+    return 3 * params.inrush_s
+
+
 def _profile(t: np.ndarray, i: np.ndarray, params: UnscrewParams) -> CurrentProfile:
-    m = t >= params.inrush_s
+    m = t >= _inrush_end(t, i, params)
     ii = i[m] if np.any(m) else i
     n = len(ii)
     tail = ii[max(0, n - max(1, n // 10)) :]

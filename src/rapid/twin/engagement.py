@@ -300,13 +300,28 @@ class SocketLoad(FastenerLoad):
                 self._forward(inner)
                 self._set(_Phase.FREE, self.contact.part_id)
                 return 0.0
-            tau = inner.torque_nm(a - self._origin, socket_speed_rad_s, dt_s)
+            rel = a - self._origin
+            if self._flank_torque(inner, rel, socket_speed_rad_s) > self.contact.capacity_nm:
+                self._set(_Phase.SLIPPED, self.contact.part_id)
+                self._origin = a
+                return self.contact.capacity_nm
+            tau = inner.torque_nm(rel, socket_speed_rad_s, dt_s)
             if tau > self.contact.capacity_nm:
                 self._set(_Phase.SLIPPED, self.contact.part_id)
                 self._origin = a
                 return self.contact.capacity_nm
             self._forward(inner)
             return tau
+
+    @staticmethod
+    def _flank_torque(inner: ThreadedFastener, rel: float, speed: float) -> float:
+        """The torque the socket's flank would put on the head now (the same elastic engagement
+        as `ThreadedFastener`: play, stiffness, damping), before the fastener answers it."""
+        e = rel - inner.turned_rad
+        if abs(e) <= inner.play_rad:
+            return 0.0
+        e -= math.copysign(inner.play_rad, e)
+        return abs(inner.stiffness_nm_rad * e + inner.damping_nm_s_rad * speed)
 
     def _forward(self, inner: ThreadedFastener) -> None:
         """Turn the world's fastener as far as the load has turned it (in coarse steps)."""
