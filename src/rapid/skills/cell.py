@@ -92,7 +92,9 @@ class Cell:
             self._ik = GantryIK(self.spec)
         return self._ik
 
-    def solve(self, T_world_tcp: np.ndarray, q_from: np.ndarray | None = None) -> np.ndarray:
+    def solve(
+        self, T_world_tcp: np.ndarray, q_from: np.ndarray | None = None, *, closest: bool = True
+    ) -> np.ndarray:
         """The best joint solution for a TCP target in `world`; `WorkspaceViolation` outside the
         envelope, `UnreachableError` without a solution."""
         why = self.spec.workspace.violation(np.asarray(T_world_tcp)[:3, 3])
@@ -110,6 +112,8 @@ class Cell:
                 f"no valid joint solution for the TCP at {np.round(T_world_tcp[:3, 3], 4).tolist()}"
             )
         # the closest valid configuration keeps the arm's family: short, predictable moves
+        if not closest:
+            return res.best  # the IK's ranking (clearance, triangle area, joint distance)
         return res.q[int(np.argmin(res.joint_distance))]
 
     def move_to_pose(self, T_world_tcp: np.ndarray, *, speed_scale: float = 1.0) -> float:

@@ -367,12 +367,16 @@ class RemovalSkills:
             pass
 
     # ---- vision -------------------------------------------------------------------------------
-    def _camera_view_pose(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """TCP pose that puts the camera's optical axis through `p_world` at the standoff."""
+    def _camera_view_pose(
+        self, p_world: np.ndarray, first: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """TCP pose that puts the camera's optical axis through `p_world` at the standoff (the
+        IK's best-ranked configuration, which keeps the arm out of the camera's view)."""
         T_tcp_cam = invert(self.spec.T_tool0_tcp()) @ self.spec.T_tool0_camera()
         T_task = task_pose(self.spec, p_world)
         err: Exception | None = None
-        for yaw in (0.0, math.pi, math.pi / 2, -math.pi / 2):
+        yaws = (0.0, math.pi, math.pi / 2, -math.pi / 2)
+        for yaw in yaws[first:] + yaws[:first]:
             T_t = _yawed(T_task, yaw)
             R_wc = T_t[:3, :3] @ T_tcp_cam[:3, :3]
             T_wc = np.eye(4)
@@ -380,7 +384,7 @@ class RemovalSkills:
             T_wc[:3, 3] = p_world - R_wc[:, 2] * self.servo_params.standoff_m
             T_wt = T_wc @ invert(T_tcp_cam)
             try:
-                return T_wt, self.cell.solve(T_wt)
+                return T_wt, self.cell.solve(T_wt, closest=False)
             except (KinematicsError, WorkspaceViolation) as exc:
                 err = exc
         raise err  # type: ignore[misc]
@@ -403,6 +407,12 @@ class RemovalSkills:
         return best, frame
 
     @staticmethod
+    def _occluded(frame) -> bool:
+        """Something near the camera fills the view (the arm itself): no view of the cover."""
+        d = frame.depth_m[frame.depth_m > 0]
+        return d.size < 0.5 * frame.depth_m.size or float(np.median(d)) < 0.6 * 0.30
+
+    @staticmethod
     def _area(det) -> float:
         b = det.box_xyxy
         return float((b[2] - b[0]) * (b[3] - b[1]))
@@ -418,6 +428,10 @@ class RemovalSkills:
         for it in range(sp.max_iterations):
             self.session.control.checkpoint()
             found, frame = self._look()
+            if found is None and it == 0:  # occluded or out of view: look from the other side
+                _, q = self._camera_view_pose(target.p_world, first=1)
+                cell.move_to_joints(q)
+                found, frame = self._look()
             if found is None:
                 return False, None, f"target lost at iteration {it}"
             det, u, v = found
@@ -459,6 +473,10 @@ class RemovalSkills:
         except (KinematicsError, WorkspaceViolation) as exc:
             return False, 0.0, f"cannot look: {exc}"
         found, frame = self._look(gate_px=25.0)
+        if found is None and self._occluded(frame):
+            _, q = self._camera_view_pose(target.p_world, first=1)
+            self.cell.move_to_joints(q)
+            found, frame = self._look(gate_px=25.0)
         if found is None:
             return True, 1.0, "no fastener head in view where it was"
         det = found[0]

@@ -31,7 +31,8 @@ class UnscrewParams:
     ~1.2 A; an M6 running torque of ~3 N m draws ~3.5 A). free_a: below it the motor spins free
     (no-load plus the sensor's noise and a cammed-out socket's rattle). inrush_s: start-up samples always ignored.
     min_loaded_s: loaded at least this long before free spin counts as a run-out (10 turns of
-    M6 take ~0.8 s; a cam-out collapses in tens of ms). free_s: free spin this long ends the
+    M6 take ~0.8 s; a cam-out collapses in tens of ms). free_s: free spin this long (~4 turns: the running torque fades
+    out towards the end of the thread, so a shorter window can stop early) ends the
     routine. search_s: no load for this long: nothing engaged. max_s: the routine's time cap.
     chunk_s: how often the routine looks at the current.
     """
@@ -40,7 +41,7 @@ class UnscrewParams:
     free_a: float = 1.7
     inrush_s: float = 0.03
     min_loaded_s: float = 0.20
-    free_s: float = 0.15
+    free_s: float = 0.30
     search_s: float = 1.2
     max_s: float = 6.0
     chunk_s: float = 0.02
