@@ -58,9 +58,8 @@ class RunControl:
         self._notify("stopped")
 
     def reset(self) -> None:
-        """Clear a stop (a new run)."""
+        """Clear a stop (a new run); a pause stays in force."""
         self._stopped.clear()
-        self._running.set()
 
     def checkpoint(self, timeout_s: float | None = None) -> None:
         """Block while paused (up to `timeout_s`), raise `StopRequested` when stopped."""

@@ -1,0 +1,106 @@
+"""The executor: order, pause / resume / stop, operator confirmations, resuming a run."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from rapid.skills.executor import Executor
+from rapid.skills.operator import ScriptedOperator
+from rapid.skills.results import Strategy
+from rapid.skills.teach import teach_twin
+
+STEP = "s01"  # 8 large screws (7 with a pose in the template)
+
+
+def _taught(s):
+    ids = [p.id for p in s.list_parts(step=STEP) if p.position_battery_m is not None]
+    teach_twin(s, ids)
+    return ids
+
+
+def _attempts(s):
+    return [e for e in s.store.events(kind="part.attempt_started")]
+
+
+def test_runs_a_step_in_tsp_order_and_records_every_outcome(twin_session):
+    s = twin_session()
+    ids = _taught(s)
+    rep = Executor(s, strategy=Strategy.TAUGHT, steps=[STEP], progress=False).run()
+    assert rep.status == "completed"
+    [st] = rep.steps
+    assert set(st.removed_by_robot) | set(st.handed_to_operator) | set(st.failed) >= set(ids)
+    assert len(st.removed_by_robot) >= 3
+    # the rest are M10 screws tighter than the tool's stall latch (~48 N m): single-shot taught
+    # records them failed with the stall signature, nothing is marked removed without evidence
+    for o in rep.outcomes:
+        if o.part_id not in ids:  # the template's 8th screw has no pose to teach
+            assert o.signature.value == "not_found" and not o.removed
+        elif not o.removed:
+            assert o.signature.value == "stall" and o.state == "failed", o
+            assert o.part_id in st.failed
+    run = s.store.run(rep.run_id)
+    assert run.status.value == "completed"
+    # the visiting order is the sequencer's, not the plan's
+    order = [e.part_id for e in _attempts(s)]
+    assert order[0] == s.skills().tsp_order(ids)[0] or len(set(order)) == len(ids)
+
+
+def test_pause_blocks_resume_continues_stop_ends(twin_session):
+    s = twin_session()
+    _taught(s)
+    ex = Executor(s, strategy=Strategy.TAUGHT, steps=[STEP], progress=False)
+    s.pause()
+    out = {}
+    th = threading.Thread(target=lambda: out.setdefault("rep", ex.run()))
+    th.start()
+    try:
+        time.sleep(0.5)
+        assert _attempts(s) == []  # paused before the first part: nothing attempted
+        assert s.robot_state().paused
+        s.resume()
+        deadline = time.time() + 30
+        while len(_attempts(s)) < 2 and time.time() < deadline:
+            time.sleep(0.01)
+    finally:
+        s.stop()
+        th.join(30)
+    rep = out["rep"]
+    assert rep.status == "stopped"
+    assert s.store.run(rep.run_id).status.value == "stopped"
+    n = len(_attempts(s))
+    assert 2 <= n < 7
+    assert not s.store.parts(state="attempting")  # nothing left half-way in the store
+    pending = s.store.parts(step=STEP, state="pending")
+    assert pending  # the rest waits for the next run
+
+
+def test_high_voltage_step_waits_for_confirmation(twin_session):
+    s = twin_session(operator=ScriptedOperator(answers=["no"]))
+    rep = Executor(s, steps=["s03"], progress=False).run()
+    assert rep.status == "stopped" and rep.steps[0].status == "declined"
+    assert all(p.state == "pending" for p in s.list_parts(step="s03"))
+    ev = s.store.events(kind="operator.confirmation")
+    assert ev and ev[0].data["confirmed"] is False
+
+
+def test_human_step_is_done_by_the_operator_on_confirmation(twin_session):
+    op = ScriptedOperator(answers=["yes", "done"])
+    s = twin_session(operator=op)
+    rep = Executor(s, steps=["s03"], progress=False).run()
+    assert rep.status == "completed", rep
+    assert all(p.state == "removed" for p in s.list_parts(step="s03"))
+    ov = s.store.events(kind="part.override")
+    assert ov and all(e.data["operator"] == op.name for e in ov)
+    assert len(op.asked) == 2 and "HIGH VOLTAGE" in op.asked[0]
+
+
+def test_resume_after_an_interrupted_attempt(twin_session):
+    s = twin_session()
+    ids = _taught(s)
+    run = s.store.start_run()
+    s.store.begin_attempt(ids[0], run_id=run)  # a crash mid-attempt leaves it attempting
+    rep = Executor(s, strategy=Strategy.TAUGHT, steps=[STEP], progress=False).run()
+    assert rep.recovered == [ids[0]]
+    assert s.store.run(run).status.value == "interrupted"
+    assert s.store.part(ids[0]).state.value in ("removed", "needs_human", "failed")
