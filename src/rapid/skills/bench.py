@@ -63,8 +63,11 @@ def _one(strategy: str, seed: int, step: str, max_parts: int | None) -> dict:
             removed_at = {e.part_id: e.seq for e in ev if e.kind == "part.removed"}
             dup = sum(1 for e in ev if e.kind == "part.attempt_started"
                       and e.part_id in removed_at and e.seq > removed_at[e.part_id])  # fmt: skip
-            truth_gone = sum(1 for i in ids if world.ground_truth().parts[i].state
-                             == PartState.REMOVED)  # fmt: skip
+            gt = world.ground_truth().parts
+            truth_gone = sum(1 for i in ids if gt[i].state == PartState.REMOVED)
+            false_success = sum(1 for o in outs if o.removed and gt[o.part_id].present)
+            failures = {o.part_id: [a.signature.value for a in o.attempts] for o in outs
+                        if not o.removed}  # fmt: skip
             return {
                 "n": len(ids),
                 "removed": sum(o.removed for o in outs),
@@ -73,8 +76,17 @@ def _one(strategy: str, seed: int, step: str, max_parts: int | None) -> dict:
                 "false_attempts": sum(1 for p in starts if p in absent),
                 "duplicates": dup,
                 "truth_removed": truth_gone,
+                "false_success": false_success,
+                "failures": failures,
                 "sim_s": sim,
             }
+
+
+def _count(items) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for x in items:
+        out[x] = out.get(x, 0) + 1
+    return out
 
 
 def run_bench(strategies: list[str], trials: int, seed: int, *, step: str = "s02",
@@ -94,7 +106,7 @@ def run_bench(strategies: list[str], trials: int, seed: int, *, step: str = "s02
             res.append(r)
             con.print(f"  {strat} trial {k}: {r['removed']}/{r['n']} removed "
                       f"({r['first_try']} first try), {r['sim_s'] / 60:.1f} min simulated, "
-                      f"wall {time.perf_counter() - w0:.0f} s")  # fmt: skip
+                      f"wall {time.perf_counter() - w0:.0f} s; not removed: {r['failures']}")  # fmt: skip
         n = sum(r["n"] for r in res)
         rows.append({
             "strategy": strat,
@@ -107,6 +119,9 @@ def run_bench(strategies: list[str], trials: int, seed: int, *, step: str = "s02
             "duplicates": sum(r["duplicates"] for r in res),
             "attempts": sum(r["attempts"] for r in res),
             "truth_agrees": all(r["truth_removed"] == r["removed"] for r in res),
+            "false_success": sum(r["false_success"] for r in res),
+            "failure_signatures": _count(sig for r in res for f in r["failures"].values()
+                                         for sig in f[-1:]),
         })  # fmt: skip
     t = Table(title=f"fastener removal, step {step} (seed {seed})")
     for c in ("strategy", "trials", "success %", "first try %", "cover min", "attempts",

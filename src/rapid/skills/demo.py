@@ -156,4 +156,5 @@ def run_demo(
     con.print("\n".join(lines[2:]))
     con.print(f"3. report: {out_dir / 'report.md'}, {out_dir / 'report.json'}; wall "
               f"{time.perf_counter() - wall0:.0f} s")  # fmt: skip
-    return 0 if report.status == "completed" and not left else 1
+    # with --max-parts the rest of the cover is left on purpose
+    return 0 if report.status == "completed" and (max_parts is not None or not left) else 1

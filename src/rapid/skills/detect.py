@@ -31,7 +31,7 @@ class MetalHeadDetector(Detector):
         contrast: float = 40.0,
         min_px: int = 12,
         max_px: int = 6000,
-        background_px: int = 41,
+        background_px: int = 61,
         score_threshold: float = 0.3,
     ) -> None:
         self.contrast = float(contrast)
@@ -49,7 +49,9 @@ class MetalHeadDetector(Detector):
         img = check_image(colour).astype(np.float32)
         lum = img @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
         k = min(self.background_px, 2 * (min(lum.shape) // 2) - 1)
-        bg = ndimage.median_filter(lum[::4, ::4], size=max(3, k // 4))
+        # background: a low percentile over a window wider than a head, so a head filling
+        # most of a small region-of-interest frame does not raise its own background
+        bg = ndimage.percentile_filter(lum[::4, ::4], 20, size=max(3, k // 4))
         bg = ndimage.zoom(bg, (lum.shape[0] / bg.shape[0], lum.shape[1] / bg.shape[1]), order=1)
         mask = (lum - bg[: lum.shape[0], : lum.shape[1]]) > self.contrast
         mask = ndimage.binary_closing(mask, iterations=1)

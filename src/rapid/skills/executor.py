@@ -146,7 +146,11 @@ class Executor:
             fasteners = [p for p in todo if p.part.is_fastener]
             others = [p for p in todo if not p.part.is_fastener]
             if self.scan and self.strategy != Strategy.TAUGHT:
-                need = [p for p in fasteners if p.part.source.value != "vision"]
+                # a pose from the template (even one the template calls "vision") is nominal:
+                # scan unless every fastener was registered by a scan of this store
+                scanned = {e.part_id for e in store.events(plan_id=s.plan_id, kind="part.registered")
+                           if e.actor == "scan"}  # fmt: skip
+                need = [p for p in fasteners if p.id not in scanned]
                 if need:
                     res = s.scan(step=st.id, parts=[p.id for p in fasteners])
                     report.scan = res.as_dict()
