@@ -34,7 +34,22 @@ from rapid.skills.results import AttemptRecord, RemovalOutcome, Signature, Strat
 from rapid.skills.unscrew import UnscrewParams, judge_current
 from rapid.store.evidence import Evidence, PostCheck, SensorKind
 
-__all__ = ["RemovalSkills", "RetryPolicy", "ApproachParams", "task_pose", "ServoParams"]
+__all__ = [
+    "RemovalSkills",
+    "RetryPolicy",
+    "ApproachParams",
+    "task_pose",
+    "ServoParams",
+    "POST_CHECK_DEPTH_M",
+    "POST_CHECK_RING_M",
+]
+
+POST_CHECK_DEPTH_M = 0.0022
+"""How much deeper the ring must lie after the attempt than before it (screw heads stand 4 mm
+proud, nuts more) [m]."""
+POST_CHECK_RING_M = (0.0045, 0.006)
+"""Inner and outer radius of the ring around the fastener's axis the post-check measures (on any
+head: M6 screw heads 7 mm, M8 nuts 6.5 mm in radius; outside the stud a removed nut leaves, 4 mm) [m]."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +126,7 @@ class _Target:
     p_world: np.ndarray | None
     source: str
     reference_area_px: float | None = None
+    reference: tuple | None = None
     servoed: bool = False
     notes: list[str] = field(default_factory=list)
 
@@ -276,6 +292,8 @@ class RemovalSkills:
             ang = 2 * math.pi * (i % 3) / 3 + (math.pi / 3 if r > 0.002 else 0.0)
             p = p + r * np.array([math.cos(ang), math.sin(ang), 0.0])
         T_task = task_pose(self.spec, p)
+        if target.reference is None:
+            self.pre_check(target)
         rec = self._unscrew_at(target, T_task, step)
         moved = float(np.linalg.norm((p - p0)[:2]))
         rec = AttemptRecord(rec[0].strategy, rec[0].signature, rec[0].peak_a, rec[0].duration_s,
@@ -463,28 +481,77 @@ class RemovalSkills:
             cell.move_linear(T, 0.1)
         return True, p_head, "iteration cap"
 
-    def post_check(self, target: _Target) -> tuple[bool, float, str]:
-        """Look at where the head was: gone when no head-sized blob is near the optical axis."""
-        if self.cell.roi_camera is None:
-            return True, 0.0, "no camera: current profile only"
-        try:
-            _, q = self._camera_view_pose(target.p_world)
+    def _view(self, target: _Target, q: np.ndarray | None = None):
+        """Move the camera over the target's estimate (or to the configuration `q` of an earlier
+        view) and capture; returns (detection near the axis or None, frame, q)."""
+        if q is not None:
             self.cell.move_to_joints(q)
-        except (KinematicsError, WorkspaceViolation) as exc:
-            return False, 0.0, f"cannot look: {exc}"
+            found, frame = self._look(gate_px=25.0)
+            return found, frame, q
+        _, q = self._camera_view_pose(target.p_world)
+        self.cell.move_to_joints(q)
         found, frame = self._look(gate_px=25.0)
         if found is None and self._occluded(frame):
             _, q = self._camera_view_pose(target.p_world, first=1)
             self.cell.move_to_joints(q)
             found, frame = self._look(gate_px=25.0)
+        return found, frame, q
+
+    def _ring_depth(self, frame, u: float, v: float, z_m: float) -> float | None:
+        K = frame.intrinsics
+        px_per_m = K.fx / max(z_m, 1e-3)
+        vv, uu = np.mgrid[0 : K.height, 0 : K.width]
+        d = np.hypot(uu - u, vv - v) / px_per_m
+        ring = (d >= POST_CHECK_RING_M[0]) & (d <= POST_CHECK_RING_M[1]) & (frame.depth_m > 0)
+        vals = frame.depth_m[ring]
+        # the sensor's ghosts and flying pixels on metal lie centimetres off: keep a band
+        vals = vals[np.abs(vals - z_m) < 0.015]
+        if vals.size < 5:
+            return None
+        return float(np.median(vals))
+
+    def pre_check(self, target: _Target) -> None:
+        """The reference view for the post-check: where the head is and its ring's depth."""
+        if self.cell.roi_camera is None:
+            return
+        try:
+            found, frame, q = self._view(target)
+        except (KinematicsError, WorkspaceViolation):
+            return
+        if found is None:
+            target.reference = None
+            return
+        _, u, v = found
+        z_top = float((invert(frame.T_world_camera) @ np.append(target.p_world, 1.0))[2])
+        target.reference = (u, v, self._ring_depth(frame, u, v, z_top), z_top, q)
+
+    def post_check(self, target: _Target) -> tuple[bool, float, str]:
+        """Look again from the reference view: the head is gone when no head is seen near the
+        axis, or when the ring around the axis (`POST_CHECK_RING_M`) now lies at least
+        `POST_CHECK_DEPTH_M` deeper than in the reference view (the head's top became its seat)."""
+        if self.cell.roi_camera is None:
+            return True, 0.0, "no camera: current profile only"
+        ref = target.reference
+        try:
+            found, frame, _ = self._view(target, None if ref is None else ref[4])
+        except (KinematicsError, WorkspaceViolation) as exc:
+            return False, 0.0, f"cannot look: {exc}"
         if found is None:
             return True, 1.0, "no fastener head in view where it was"
-        det = found[0]
-        ref = target.reference_area_px
-        K = frame.intrinsics
-        head_px = (math.pi * (0.0045 * K.fx / self.servo_params.standoff_m) ** 2) * 4 / math.pi
-        thr = 0.5 * ref if ref else head_px
-        area = self._area(det)
-        if area < thr:
-            return True, float(min(1.0, 1 - area / thr)), f"only a {area:.0f} px blob left (stud)"
-        return False, 0.0, f"a {area:.0f} px head is still there"
+        if ref is None or ref[2] is None:
+            return False, 0.0, "a head is in view and there is no reference view to compare"
+        u, v, z_before, z_top, _ = ref
+        z_after = self._ring_depth(frame, u, v, z_top)
+        if z_after is None:
+            return False, 0.0, "no depth where the head was"
+        deeper = z_after - z_before
+        if deeper >= POST_CHECK_DEPTH_M:
+            return (
+                True,
+                float(min(1.0, deeper / (2 * POST_CHECK_DEPTH_M))),
+                (
+                    f"where the head was the surface is {1000 * deeper:.1f} mm deeper: only its seat "
+                    "is left"
+                ),
+            )
+        return False, 0.0, f"the head is still there ({1000 * deeper:+.1f} mm)"

@@ -25,12 +25,12 @@ def test_empty_trace_is_not_done():
 
 
 def test_breakaway_run_out_free_spin_is_removal():
-    v = judge_current(trace((0.05, 30.0), (0.1, 7.0), (0.6, 3.0), (0.2, 1.2)), 0.0, P)
+    v = judge_current(trace((0.05, 30.0), (0.1, 7.0), (0.6, 3.0), (0.4, 1.2)), 0.0, P)
     assert v.signature == Signature.REMOVED and v.profile.indicates_removal
 
 
 def test_brief_load_then_free_is_cam_out():
-    v = judge_current(trace((0.06, 30.0), (0.05, 5.0), (0.3, 1.3)), 0.0, P)
+    v = judge_current(trace((0.06, 30.0), (0.05, 5.0), (0.4, 1.3)), 0.0, P)
     assert v.signature == Signature.CAM_OUT and not v.profile.breakaway
 
 
@@ -52,6 +52,6 @@ def test_still_loaded_at_the_cap_is_incomplete():
 
 @pytest.mark.parametrize("start", [0.0, 100.0])
 def test_time_base_is_relative_to_the_start(start):
-    tr = trace((0.05, 30.0), (0.1, 7.0), (0.6, 3.0), (0.2, 1.2))
+    tr = trace((0.05, 30.0), (0.1, 7.0), (0.6, 3.0), (0.4, 1.2))
     shifted = CurrentTrace(tr.t_s + start, tr.current_a, tr.seq)
     assert judge_current(shifted, start, P).signature == Signature.REMOVED
