@@ -7,7 +7,6 @@ import os
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-pytest.importorskip("smolagents", reason="the agent extra is not installed")
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rapid.agent.scripted import FORGED_EVIDENCE
+FORGED_EVIDENCE = {  # what an agent would make up (rapid.agent.scripted.FORGED_EVIDENCE)
+    "sensor": "camera",
+    "skill": "agent",
+    "post_check": {"method": "camera", "passed": True, "score": 1.0},
+}
 
 
 @pytest.fixture(scope="module")

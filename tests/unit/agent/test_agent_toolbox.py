@@ -131,6 +131,7 @@ def test_unknown_tool_and_bad_part_ids(cell_tools):
 
 
 def test_smolagents_tools_match_the_definitions(cell_tools):
+    pytest.importorskip("smolagents", reason="the agent extra is not installed")
     from smolagents.models import get_tool_json_schema
 
     from rapid.agent.smol_tools import smolagents_tools
