@@ -44,9 +44,9 @@ __all__ = [
     "POST_CHECK_RING_M",
 ]
 
-POST_CHECK_DEPTH_M = 0.0022
+POST_CHECK_DEPTH_M = 0.0015
 """How much deeper the ring must lie after the attempt than before it (screw heads stand 4 mm
-proud, nuts more) [m]."""
+proud, nuts more; the depth is quantised to 1 mm at the servo's standoff) [m]."""
 POST_CHECK_RING_M = (0.0045, 0.006)
 """Inner and outer radius of the ring around the fastener's axis the post-check measures (on any
 head: M6 screw heads 7 mm, M8 nuts 6.5 mm in radius; outside the stud a removed nut leaves, 4 mm) [m]."""
@@ -127,6 +127,9 @@ class _Target:
     source: str
     reference_area_px: float | None = None
     reference: tuple | None = None
+    removal_profile: object | None = None
+    contacts: list = field(default_factory=list)
+    contact_ref: tuple | None = None
     servoed: bool = False
     notes: list[str] = field(default_factory=list)
 
@@ -198,7 +201,8 @@ class RemovalSkills:
         attempts: list[AttemptRecord] = []
         if target.p_world is None:
             rec = AttemptRecord(strategy.value, Signature.NOT_FOUND, detail=target.notes[-1])
-            return self._give_up(part_id, strategy, [rec], t0, handed=False)
+            handed = strategy == Strategy.SERVO_RETRY and self.retry.ask_human
+            return self._give_up(part_id, strategy, [rec], t0, handed=handed)
         plan = self._plan_for(strategy)
         for k, step in enumerate(plan):
             self.session.control.checkpoint()
@@ -216,6 +220,12 @@ class RemovalSkills:
                 rec, evidence = AttemptRecord(step, Signature.NOT_FOUND, detail=str(exc)), None
                 self._safe_retract()
             attempts.append(rec)
+            if evidence is None and rec.signature == Signature.NO_ENGAGEMENT:
+                evidence = self._confirm_gone(target)
+                if evidence is not None:
+                    attempts[-1] = AttemptRecord(step, Signature.REMOVED, rec.peak_a,
+                                                 rec.duration_s, rec.sim_time_s,
+                                                 f"{rec.detail}; {evidence.post_check.detail}")  # fmt: skip
             if evidence is not None:
                 sp = store.mark_removed(part_id, evidence, plan_id=plan_id, run_id=run,
                                         actor="skill")  # fmt: skip
@@ -230,6 +240,30 @@ class RemovalSkills:
                 break
         handed = strategy == Strategy.SERVO_RETRY and self.retry.ask_human
         return self._give_up(part_id, strategy, attempts, t0, handed=handed)
+
+    def _confirm_gone(self, target: _Target) -> Evidence | None:
+        """After an attempt whose current said "removed" but whose post-check did not agree, the
+        socket found nothing to engage: the socket's contact height (a probe) or a second look
+        may now confirm that the head is gone. Evidence: that attempt's current profile and this
+        check."""
+        prof = target.removal_profile
+        if prof is None or len(target.contacts) < 2:
+            return None
+        (p_head, z_head), (p_now, z_now) = target.contact_ref, target.contacts[-1]
+        same_spot = float(np.linalg.norm((p_now - p_head)[:2])) < 0.002
+        if same_spot and z_head - z_now >= POST_CHECK_DEPTH_M:
+            check = PostCheck(method=SensorKind.PROBE, passed=True, score=1.0,
+                              detail=f"the socket came down {1000 * (z_head - z_now):.1f} mm lower "
+                              "than on the head, on the same spot: the head is gone")  # fmt: skip
+        else:
+            gone, score, why = self.post_check(target)
+            if not gone:
+                return None
+            check = PostCheck(method=SensorKind.CAMERA, passed=True, score=score,
+                              detail=f"second look: {why}")  # fmt: skip
+        return Evidence(sensor=SensorKind.NUTRUNNER_CURRENT, skill="remove_fastener/confirm",
+                        current_profile=prof, post_check=check,
+                        notes="the removal profile of an earlier attempt, confirmed")  # fmt: skip
 
     def _plan_for(self, strategy: Strategy) -> list[str]:
         if strategy == Strategy.TAUGHT:
@@ -324,6 +358,8 @@ class RemovalSkills:
         arm.start_force_mode(self.spec.safety.contact_force_n)
         if t_arm is not None:
             cell.clock.add(arm.motion_time_s - t_arm, "motion")
+        T_contact = arm.T_world_tcp()
+        target.contacts.append((T_contact[:3, 3].copy(), float(T_contact[2, 3])))
         nut.clear_current()
         p = self.unscrew_params
         verdict = None
@@ -361,6 +397,8 @@ class RemovalSkills:
             return rec, None
         gone, score, why = self.post_check(target)
         if not gone:
+            target.removal_profile = prof
+            target.contact_ref = target.contacts[-1]
             return AttemptRecord(step, Signature.STILL_THERE, prof.peak_a, prof.duration_s,
                                  detail=f"{detail}; post-check: {why}"), None  # fmt: skip
         ev = Evidence(
@@ -473,6 +511,11 @@ class RemovalSkills:
             p_head = T_wc[:3, 3] + ray * t_hit
             target.reference_area_px = self._area(det) * (Z / sp.standoff_m) ** 2
             if float(np.linalg.norm(e)) * K.fx <= sp.tol_px:
+                # the converged view is the post-check's reference (same configuration later)
+                z_top = float((invert(T_wc) @ np.append(p_head, 1.0))[2])
+                q_view = cell.arm.joint_positions()
+                if target.reference is None:  # the head as first seen, never its empty seat
+                    target.reference = (u, v, self._ring_depth(frame, u, v, z_top), z_top, q_view)
                 return True, p_head, ""
             L = np.array([[-1.0 / Z, 0.0, x / Z], [0.0, -1.0 / Z, y / Z]])
             v_cam = -sp.gain * (np.linalg.pinv(L) @ e)
