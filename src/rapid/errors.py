@@ -23,6 +23,7 @@ __all__ = [
     "DeviceTimeoutError",
     "ProtocolError",
     "DeviceFault",
+    "format_path",
 ]
 
 
@@ -93,3 +94,14 @@ class ProtocolError(DeviceError):
 
 class DeviceFault(DeviceError):
     """The device reported a fault (stall, encoder fault, limit)."""
+
+
+def format_path(loc: tuple[object, ...]) -> str:
+    """A validation error location as a JSON/TOML path: `("steps", 1, "pose")` -> `steps[1].pose`."""
+    out = ""
+    for item in loc:
+        if isinstance(item, int):
+            out += f"[{item}]"
+        else:
+            out += ("." if out else "") + str(item)
+    return out or "<root>"

@@ -4,26 +4,14 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any
 
 import pydantic
 import tomli_w
 
 from rapid.cell.spec import CellSpec
-from rapid.errors import ConfigError
+from rapid.errors import ConfigError, format_path
 
-__all__ = ["load_cell", "loads_cell", "save_cell", "dumps_cell", "format_loc"]
-
-
-def format_loc(loc: tuple[Any, ...]) -> str:
-    """Render a pydantic error location as a JSON/TOML path: `steps[2].parts[0].pose`."""
-    out = ""
-    for item in loc:
-        if isinstance(item, int):
-            out += f"[{item}]"
-        else:
-            out += ("." if out else "") + str(item)
-    return out or "<root>"
+__all__ = ["load_cell", "loads_cell", "save_cell", "dumps_cell"]
 
 
 def loads_cell(text: str, source: str = "<string>") -> CellSpec:
@@ -34,7 +22,7 @@ def loads_cell(text: str, source: str = "<string>") -> CellSpec:
     try:
         return CellSpec.model_validate(data)
     except pydantic.ValidationError as exc:
-        problems = "; ".join(f"{format_loc(e['loc'])}: {e['msg']}" for e in exc.errors())
+        problems = "; ".join(f"{format_path(e['loc'])}: {e['msg']}" for e in exc.errors())
         raise ConfigError(f"{source}: invalid cell description: {problems}") from None
 
 

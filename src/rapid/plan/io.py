@@ -16,7 +16,7 @@ from typing import Any
 
 import pydantic
 
-from rapid.errors import PlanError
+from rapid.errors import PlanError, format_path
 from rapid.errors import ValidationError as RapidValidationError
 from rapid.plan.models import Plan, check_ids
 
@@ -32,17 +32,6 @@ __all__ = [
 
 MAX_PLAN_BYTES = 64 * 1024 * 1024
 """Plans larger than this are refused before parsing."""
-
-
-def format_path(loc: tuple[Any, ...]) -> str:
-    """A pydantic error location as a JSON path: `("steps", 1, "pose")` -> `steps[1].pose`."""
-    out = ""
-    for item in loc:
-        if isinstance(item, int):
-            out += f"[{item}]"
-        else:
-            out += ("." if out else "") + str(item)
-    return out or "<root>"
 
 
 def _problems(exc: pydantic.ValidationError, prefix: str = "") -> list[tuple[str, str]]:
