@@ -510,12 +510,13 @@ class RemovalSkills:
             t_hit = (z_head - T_wc[2, 3]) / ray[2] if abs(ray[2]) > 1e-6 else Z
             p_head = T_wc[:3, 3] + ray * t_hit
             target.reference_area_px = self._area(det) * (Z / sp.standoff_m) ** 2
-            if float(np.linalg.norm(e)) * K.fx <= sp.tol_px:
-                # the converged view is the post-check's reference (same configuration later)
+            # the view is the post-check's reference (the same configuration later): the head
+            # as first seen, never its empty seat
+            if target.reference is None or not target.servoed:
                 z_top = float((invert(T_wc) @ np.append(p_head, 1.0))[2])
                 q_view = cell.arm.joint_positions()
-                if target.reference is None:  # the head as first seen, never its empty seat
-                    target.reference = (u, v, self._ring_depth(frame, u, v, z_top), z_top, q_view)
+                target.reference = (u, v, self._ring_depth(frame, u, v, z_top), z_top, q_view)
+            if float(np.linalg.norm(e)) * K.fx <= sp.tol_px:
                 return True, p_head, ""
             L = np.array([[-1.0 / Z, 0.0, x / Z], [0.0, -1.0 / Z, y / Z]])
             v_cam = -sp.gain * (np.linalg.pinv(L) @ e)
