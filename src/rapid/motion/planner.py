@@ -93,6 +93,12 @@ class MotionPlanner:
         margin_m: collision margin (and resolution) [m].
         ik: the 7-DoF IK (default `GantryIK(spec)`).
         corridor_padding_m, corridor_half_width_m: the corridor's shape (the paper's by default).
+        parts_collide: whether the part primitives are obstacles.
+
+    Every configuration of a plan keeps `margin_m` from every obstacle, parts included: plan to an
+    approach pose at least that far above a fastener; the final approach onto it is a
+    force-controlled move, not a planned one. Build one planner per cell state (a removed cover
+    or part changes the model) and reuse it: construction compiles the MuJoCo model (~10 ms).
     """
 
     def __init__(
@@ -105,9 +111,12 @@ class MotionPlanner:
         ik: GantryIK | None = None,
         corridor_padding_m: float = PAPER_PADDING_M,
         corridor_half_width_m: float = PAPER_HALF_WIDTH_M,
+        parts_collide: bool = True,
     ) -> None:
         self.spec = spec
-        self.collision = CollisionModel(spec, parts, cover=cover, margin_m=margin_m)
+        self.collision = CollisionModel(
+            spec, parts, cover=cover, margin_m=margin_m, parts_collide=parts_collide
+        )
         self.validity = StateValidity(self.collision)
         self.ik = ik or GantryIK(spec)
         self.line = StraightLine(spec, self.ik)

@@ -54,6 +54,23 @@ def _line(T_a: np.ndarray, T_b: np.ndarray, s: np.ndarray) -> np.ndarray:
     return T
 
 
+def _soft_clip(g: np.ndarray, lo: float, hi: float, window: int = 9) -> np.ndarray:
+    """Gantry profile(s) `(..., N)` clipped to the travel with the corners rounded (a moving
+    average of the clipped profile, mirrored about its ends so the end values stay): a hard
+    clip is a kink that a spline overshoots and TOPP-RA must crawl through. Stays in [lo, hi]."""
+    c = np.clip(g, lo, hi)
+    if c.shape[-1] < 3 or np.array_equal(c, g):
+        return c
+    h = window // 2
+    first, last = c[..., :1], c[..., -1:]
+    padded = np.concatenate(
+        [2 * first - c[..., h:0:-1], c, 2 * last - c[..., -2 : -h - 2 : -1]], axis=-1
+    )
+    kernel = np.ones(window) / window
+    sm = np.apply_along_axis(lambda x: np.convolve(x, kernel, mode="valid"), -1, padded)
+    return np.clip(sm, lo, hi)
+
+
 def family_of(core: URAnalyticIK, T_base_tool0: np.ndarray, q_arm: np.ndarray) -> int | None:
     """The closed-form family whose solution equals `q_arm` (6,) modulo 2 pi, or None."""
     best, best_err = None, 1e-5
@@ -185,7 +202,7 @@ class StraightLine:
         cands = np.vstack(
             [
                 q0s + s[None, :] * (ends[:, None] - q0s),
-                np.clip(follow[None, :] + s[None, :] * offsets[:, None], lo, hi),
+                _soft_clip(follow[None, :] + s[None, :] * offsets[:, None], lo, hi),
             ]
         )
         idx = np.unique(np.concatenate([np.arange(0, len(s), 4), [len(s) - 1]]))
@@ -225,7 +242,7 @@ class StraightLine:
                 yield "joint_goal", q_start[0] + s * (q_goal[0] - q_start[0])
                 return
             dx = (T[:, :3, 3] - T[0, :3, 3]) @ self._axis_world
-            follow = np.clip(q_start[0] + dx, lo, hi)
+            follow = _soft_clip(q_start[0] + dx, lo, hi)
             yield "follow", follow
             # Blocked: screen a family of smooth profiles for the singularity margin.
             yield from self._screened(T, s, follow, family, q_start)

@@ -6,8 +6,9 @@
 - `method="toppra"` (default for paths of more than two vertices): TOPP-RA's time-optimal
   parameterisation of a cubic spline through the path (segments longer than `max_knot_step` are
   densified first, so the spline stays close to the polyline). TOPP-RA enforces its constraints at
-  grid points only; between them the result can exceed the acceleration limit slightly. The output
-  is therefore sampled densely (2 x the output rate), the worst ratios to the limits measured, and
+  grid points only; between them the result can exceed the acceleration limit. Where it does by
+  more than 5 % (a coarse grid over a path whose curvature changes quickly), TOPP-RA is run again
+  on a grid through every knot and the faster result kept. The output is then sampled densely (2 x the output rate), the worst ratios to the limits measured, and
   the whole trajectory slowed uniformly in time by `k = max(1, v_ratio, sqrt(a_ratio))` (time
   scaling by k divides speeds by k and accelerations by k^2), then checked again. A TOPP-RA failure
   falls back to the trapezoid method.
@@ -188,8 +189,11 @@ class _ConstAccel:
         return q, qd, qdd
 
 
-def _toppra(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, max_knot_step: float):
-    """TOPP-RA over a cubic spline through the (densified) path; None when it fails."""
+def _toppra(
+    path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, max_knot_step: float, fine: bool = False
+):
+    """TOPP-RA over a cubic spline through the (densified) path; None when it fails. The grid
+    has about one point per two knots, or (`fine`) every knot and the midpoints between them."""
     import toppra as ta
     import toppra.algorithm as algo
 
@@ -202,7 +206,12 @@ def _toppra(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, max_knot_step:
     ss /= ss[-1]
     # not-a-knot, not clamped: clamped ends (zero path derivative) make TOPP-RA crawl there.
     geom = ta.SplineInterpolator(ss, wp, bc_type="not-a-knot")
-    grid = np.linspace(0.0, 1.0, int(np.clip(len(wp) // 2, 30, 80)))
+    if fine:
+        grid = np.union1d(ss, 0.5 * (ss[1:] + ss[:-1]))
+        if len(grid) > 400:
+            grid = np.union1d(grid[:: math.ceil(len(grid) / 400)], [1.0])
+    else:
+        grid = np.linspace(0.0, 1.0, int(np.clip(len(wp) // 2, 30, 80)))
     instance = algo.TOPPRA(_constraints(vmax, amax), geom, gridpoints=grid, solver_wrapper="seidel")
     try:
         _, sd, _ = instance.compute_parameterization(0.0, 0.0)
@@ -214,6 +223,14 @@ def _toppra(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, max_knot_step:
     if not (math.isfinite(fn.duration) and fn.duration > 0):
         return None
     return fn
+
+
+def _excess(fn, vmax: np.ndarray, amax: np.ndarray, dt_s: float) -> float:
+    """The time scaling a TOPP-RA result needs to meet the limits (>= 1), on a dt/2 grid."""
+    _, _, qd, qdd = _sample(fn, fn.duration, 1.0, 0.5 * dt_s)
+    v = float(np.max(np.abs(qd) / vmax))
+    a = float(np.max(np.abs(qdd) / amax))
+    return max(1.0, v, math.sqrt(a))
 
 
 def _sample(fn, duration: float, k: float, dt_s: float):
@@ -262,6 +279,13 @@ def time_parameterize(
     used = method
     if method == "toppra":
         fn = _toppra(path, vmax * _LIMIT_SLACK, amax * _LIMIT_SLACK, max_knot_step)
+        if fn is not None and _excess(fn, vmax, amax, dt_s) > 1.05:
+            # Overshoot between grid points: a grid on every knot usually removes most of it.
+            fine = _toppra(path, vmax * _LIMIT_SLACK, amax * _LIMIT_SLACK, max_knot_step, True)
+            if fine is not None and fine.duration * _excess(fine, vmax, amax, dt_s) < (
+                fn.duration * _excess(fn, vmax, amax, dt_s)
+            ):
+                fn = fine
         if fn is not None:
             duration = fn.duration
         else:
