@@ -10,7 +10,9 @@ attempt is recorded as failed with its signature.
 
 `servo_retry` adds, per part, retries driven by the signature (no engagement -> re-servo, then a
 small spiral of offsets; cam-out -> re-servo; stall -> reset and one retry) and escalation
-vision -> servo -> spiral -> ask a human, up to `RetryPolicy.max_attempts`.
+vision -> servo -> spiral -> ask a human, up to `RetryPolicy.max_attempts`; and it learns the
+cell's systematic servo error from evidence: the median offset (in the servo view's tool frame) at
+which earlier fasteners seated is applied to the next ones (`LEARN_MIN`).
 
 Task-pose orientation (the paper's rule) from the centroid C = (x, y, z) expressed in the arm's
 base frame at the gantry position nearest to it: z = (0, 0, -1) (socket down), y = normalise(-x, -y,
@@ -47,6 +49,8 @@ __all__ = [
 POST_CHECK_DEPTH_M = 0.0015
 """How much deeper the ring must lie after the attempt than before it (screw heads stand 4 mm
 proud, nuts more; the depth is quantised to 1 mm at the servo's standoff) [m]."""
+LEARN_MIN = 3
+"""Seated fasteners needed before `servo_retry` applies the learnt systematic offset."""
 POST_CHECK_RING_M = (0.0045, 0.006)
 """Inner and outer radius of the ring around the fastener's axis the post-check measures (on any
 head: M6 screw heads 7 mm, M8 nuts 6.5 mm in radius; outside the stud a removed nut leaves, 4 mm) [m]."""
@@ -128,6 +132,7 @@ class _Target:
     reference_area_px: float | None = None
     reference: tuple | None = None
     removal_profile: object | None = None
+    R_view: np.ndarray | None = None
     contacts: list = field(default_factory=list)
     contact_ref: tuple | None = None
     servoed: bool = False
@@ -147,6 +152,8 @@ class RemovalSkills:
         self.unscrew_params = UnscrewParams()
         self.retry = retry or RetryPolicy()
         self.detector = MetalHeadDetector()
+        self._offsets: list[np.ndarray] = []
+        self._adaptive = False
         self.T_world_battery = self.spec.T_world_battery()
 
     # ---- many ---------------------------------------------------------------------------------
@@ -197,6 +204,7 @@ class RemovalSkills:
             return RemovalOutcome(part_id, True, "removed", strategy.value, Signature.REMOVED,
                                   reason="already removed (confirmed earlier)")  # fmt: skip
         t0 = self.cell.clock.now()
+        self._adaptive = strategy == Strategy.SERVO_RETRY
         target = self._initial_target(part_id, strategy)
         attempts: list[AttemptRecord] = []
         if target.p_world is None:
@@ -320,6 +328,9 @@ class RemovalSkills:
                 target.p_world = p_new
                 target.servoed = True
         p = target.p_world.copy()
+        learned = self._learned_offset(target) if self._adaptive and target.servoed else None
+        if learned is not None:
+            p = p + learned
         if step.startswith("spiral"):
             i = int(step[6:])
             r = self.retry.spiral_m[i]
@@ -329,10 +340,22 @@ class RemovalSkills:
         if target.reference is None:
             self.pre_check(target)
         rec = self._unscrew_at(target, T_task, step)
+        if self._adaptive and target.servoed and rec[1] is not None and target.R_view is not None:
+            off = target.R_view.T @ (p - target.p_world)  # in the servo view's tool frame
+            self._offsets.append(off[:2].copy())
         moved = float(np.linalg.norm((p - p0)[:2]))
         rec = AttemptRecord(rec[0].strategy, rec[0].signature, rec[0].peak_a, rec[0].duration_s,
                             clock.now() - t0, (detail + " " + rec[0].detail).strip(), moved), rec[1]  # fmt: skip
         return rec
+
+    def _learned_offset(self, target: _Target) -> np.ndarray | None:
+        """The cell's systematic servo error learnt from evidence (`servo_retry` only): the
+        median of the offsets at which earlier fasteners of this session seated, in the servo
+        view's tool frame (a hand-eye error is fixed there), once `LEARN_MIN` have seated."""
+        if len(self._offsets) < LEARN_MIN or target.R_view is None:
+            return None
+        o = np.median(np.array(self._offsets), axis=0)
+        return target.R_view @ np.array([o[0], o[1], 0.0])
 
     def _solve_task(self, T_task: np.ndarray, lift_m: float) -> tuple[np.ndarray, np.ndarray]:
         """A reachable yaw of the task pose lifted by `lift_m`: (T, q)."""
@@ -516,6 +539,7 @@ class RemovalSkills:
                 z_top = float((invert(T_wc) @ np.append(p_head, 1.0))[2])
                 q_view = cell.arm.joint_positions()
                 target.reference = (u, v, self._ring_depth(frame, u, v, z_top), z_top, q_view)
+            target.R_view = cell.arm.T_world_tcp()[:3, :3]
             if float(np.linalg.norm(e)) * K.fx <= sp.tol_px:
                 return True, p_head, ""
             L = np.array([[-1.0 / Z, 0.0, x / Z], [0.0, -1.0 / Z, y / Z]])
