@@ -240,7 +240,11 @@ class RemovalSkills:
                 return RemovalOutcome(part_id, True, sp.state.value, strategy.value,
                                       Signature.REMOVED, tuple(attempts), evidence,
                                       sim_time_s=self.cell.clock.now() - t0)  # fmt: skip
-            last = k == len(plan) - 1 or rec.signature == Signature.STALL and k >= 1
+            last = (
+                k == len(plan) - 1
+                or (rec.signature == Signature.STALL and k >= 1)
+                or rec.detail.startswith("not seen by the scan")
+            )
             store.record_outcome(part_id, "failed", reason=f"{rec.signature.value}: {rec.detail}"[:500],
                                  plan_id=plan_id, run_id=run, actor="skill",
                                  data={"signature": rec.signature.value, "strategy": rec.strategy})  # fmt: skip
@@ -300,6 +304,11 @@ class RemovalSkills:
     def _initial_target(self, part_id: str, strategy: Strategy) -> _Target:
         sp = self.store.part(part_id, self.session.plan_id)
         src = sp.part.source
+        # a pose from the plan's import is nominal whatever source the template gives it; only a
+        # registration in this store (a scan, teaching, an operator) makes it this pack's
+        registered = bool(self.store.events(part_id=part_id, kind="part.registered", limit=1))
+        if not registered and sp.pose is not None:
+            src = PartSource.TEMPLATE
         if strategy == Strategy.TAUGHT:
             if sp.pose is None or src != PartSource.TAUGHT:
                 return _Target(part_id, None, src.value, notes=["no taught pose: run rapid teach"])
@@ -319,6 +328,11 @@ class RemovalSkills:
         if step in ("servo", "reservo") and self.cell.roi_camera is not None:
             ok, p_new, why = self.visual_servo(target)
             if not ok:
+                if target.source == PartSource.TEMPLATE.value and not target.servoed:
+                    # never seen, by the scan nor now: do not attempt a fastener that may not be
+                    # there (an attempt at nothing); the operator is asked to check
+                    return AttemptRecord(step, Signature.NOT_FOUND, sim_time_s=clock.now() - t0,
+                                         detail=f"not seen by the scan nor the servo ({why})"), None  # fmt: skip
                 if step == "servo" and not target.servoed:
                     detail = f"servo: {why}; approach from the scan's estimate"
                 else:

@@ -110,3 +110,17 @@ def test_move_relative_is_bounded(twin_session):
     with pytest.raises(WorkspaceViolation):
         s.move_relative(0.6, 0.0, 0.0)  # longer than a jog
     assert np.allclose(s.robot_state().q, after.q)
+
+
+def test_a_missing_fastener_is_handed_over_never_recorded_removed(twin_session):
+    from rapid.twin.world import WorldConfig
+
+    s = twin_session(camera=True, world_config=WorldConfig(states={IDS[0]: PartState.MISSING}))
+    assert not s.store.events(part_id=IDS[0], kind="part.registered")  # no scan saw it
+    [o] = s.remove_parts(IDS[:1], Strategy.SERVO_RETRY)
+    assert not o.removed and o.handed_to_operator and o.evidence is None
+    # the classical detector takes the empty seat for a head (a trained model tells "screw
+    # hole" apart): the socket finds nothing to engage, every try says so, nothing is removed
+    assert all(a.signature in (Signature.NO_ENGAGEMENT, Signature.NOT_FOUND) for a in o.attempts)
+    assert s.store.part(IDS[0]).state.value == "needs_human"
+    assert not s.store.events(part_id=IDS[0], kind="part.removed")
