@@ -34,20 +34,26 @@ Geom names (stable): `floor`; `arch_rail`, `arch_beam_{0,1}`, `arch_leg_{0..3}`;
 capsules and boxes only (MuJoCo's analytic colliders; cylinders go through its slower general
 convex collider).
 
-Collision classes: environment geoms have `contype=2 conaffinity=1`, robot geoms (gantry carriage
-and arm, tool, camera) `contype=1 conaffinity=3`, so the environment never collides with itself and
-the robot collides with the environment and with itself. Adjacent links are excluded (`<exclude>`),
-as are the carriage on its rail and the pairs that touch by construction (listed in `SELF_COLLISION_EXCLUDES`). Part geoms carry
-`contype=4 conaffinity=0`-style bits of their own (`PART_CONTYPE`) so a caller can choose to ignore
-them (the socket's final approach to a fastener is a force-controlled move, not a planned one).
+Collision classes: environment geoms have `contype=2 conaffinity=1`, robot geoms (carriage, arm,
+tool, camera) `contype=1 conaffinity=7`, part geoms `contype=4 conaffinity=0` (`PART_CONTYPE`): the
+environment and the parts never collide with each other, the robot collides with both and with
+itself, and a caller can switch the parts off. Adjacent links are excluded (`<exclude>`), as are
+the carriage on its rail and the pairs that touch by construction (`SELF_COLLISION_EXCLUDES`).
 
-Collision primitive sizes (UR16e; chosen to enclose the published outline with a few mm to spare,
-radii in m): shoulder and upper-arm housings 0.075 (joint size 4), upper-arm tube 0.050 offset
-0.176 laterally, forearm tube 0.050 offset 0.040, wrist housings 0.045, flange 0.045. The lateral
-offsets are measured along the joint axes from the DH link plane; the wrist-1 offset is `d4`. Tool:
-a mount up to the socket axis (`spec.tool.flange_to_axis_m`), a right-angle head (capsule of radius 0.040) along the socket axis from 0.02 m
-behind tool0's z axis to the drive end, the extension (radius 0.012) and the socket (radius 0.016).
-Camera: the D435i's 90 x 25 x 25 mm body behind its optical frame, on a bracket from the mount.
+Collision primitive sizes (UR16e, radii in m; chosen to enclose the outline with a few mm to spare):
+base 0.080 (a flat box 0.16 x 0.16 x 0.06 under the mount, and the riser to the plate), shoulder
+housings 0.075 (`link1_pan` along joint 1, `link1_shoulder` along joint 2 out to the upper arm),
+upper-arm tube 0.050 offset 0.176 laterally, forearm tube 0.050 offset 0.040, wrist housings 0.045
+(wrist 1 out to `d4`), flange and mount 0.045. Lateral offsets are along the joint axes from the DH
+link plane (the UR10e-family layout: upper arm outboard, forearm inboard, wrist 1 back out to
+`d4`). Tool (the nut-runner, socket along tool0 x): the mount up to the socket axis at
+`spec.tool.flange_to_axis_m`, a right-angle head (capsule, radius 0.040) from 0.02 m behind tool0's
+z axis to `head_length_m`, the extension (0.012) and the socket (0.016), whose rounded end reaches
+the TCP exactly. Camera: the D435i's 90 x 25 x 25 mm body behind its optical frame, on a 30 x 10 mm
+bracket from the mount. Gantry: plate `plate_size_m`, a carriage block above it, riser to the UR
+base. Arch: rail beam 0.2 m wide above the carriage up to `arch_height_m`, cross beams and legs
+(0.12 m square) outside the travel and `arch_width_m` apart. Table: the pack's footprint + 0.10 m
+each side, a solid block up to `table_height_m`. Pack: `battery.size_m`, the top 12 mm the cover.
 """
 
 from __future__ import annotations

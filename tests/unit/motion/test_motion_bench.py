@@ -45,7 +45,7 @@ def test_bench_rows_and_coverage() -> None:
     for r in rows:
         assert 0.0 <= r.success_rate <= 1.0 and r.pairs == 3
         if r.solved:
-            assert 0 < r.median_s and 0 < r.mean_s and r.tcp_path_m > 0 and r.duration_s > 0
+            assert r.median_s > 0 and r.mean_s > 0 and r.tcp_path_m > 0 and r.duration_s > 0
         assert 0.0 <= details["coverage"][r.planner] <= 1.0
     row = rows[0].as_json()
     assert set(row) == {"planner", "success_rate", "mean_s", "median_s", "tcp_path_m", "duration_s"}
