@@ -195,6 +195,7 @@ class Executor:
                 if bar is not None:
                     done = sum(x.removed for x in outcomes)
                     bar.update(task, advance=1, state=f"removed {done}, sim {s.sim_time_s():.0f} s")
+            outcomes = skills.second_pass(outcomes, self.strategy)
         finally:
             if bar is not None:
                 bar.stop()

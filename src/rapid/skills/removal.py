@@ -83,10 +83,13 @@ class ServoParams:
 
 @dataclass(frozen=True)
 class RetryPolicy:
-    """max_attempts per part; spiral_m: offsets tried around the estimate after a miss [m]."""
+    """max_attempts per part; spiral_m: offsets tried around the estimate after a miss [m] (two
+    rings of three, the outer turned by 60 deg: with the 6 in extension's 4.3 mm capture radius
+    they cover estimates up to ~8 mm off); a second pass retries, with the learnt offset, the
+    fasteners missed before it was learnt."""
 
-    max_attempts: int = 7
-    spiral_m: tuple[float, ...] = (0.0015, 0.0015, 0.0015, 0.003, 0.003, 0.003)
+    max_attempts: int = 8
+    spiral_m: tuple[float, ...] = (0.0025, 0.0025, 0.0025, 0.0045, 0.0045, 0.0045)
     ask_human: bool = True
 
 
@@ -167,6 +170,24 @@ class RemovalSkills:
         for pid in ids:
             self.session.control.checkpoint()
             out.append(self.remove_one(pid, strategy))
+        return self.second_pass(out, strategy)
+
+    def second_pass(
+        self, outcomes: list[RemovalOutcome], strategy: Strategy
+    ) -> list[RemovalOutcome]:
+        """`servo_retry`: try once more the fasteners that found nothing to engage before the
+        cell's systematic offset was learnt (they were handed over; the store allows the retry)."""
+        if strategy != Strategy.SERVO_RETRY or len(self._offsets) < LEARN_MIN:
+            return outcomes
+        out = list(outcomes)
+        for i, o in enumerate(out):
+            if o.handed_to_operator and o.signature in (Signature.NO_ENGAGEMENT, Signature.CAM_OUT):
+                self.session.control.checkpoint()
+                again = self.remove_one(o.part_id, strategy)
+                out[i] = RemovalOutcome(again.part_id, again.removed, again.state, again.strategy,
+                                        again.signature, o.attempts + again.attempts,
+                                        again.evidence, again.reason, again.handed_to_operator,
+                                        o.sim_time_s + again.sim_time_s)  # fmt: skip
         return out
 
     def tsp_order(self, ids: list[str]) -> list[str]:
@@ -317,7 +338,13 @@ class RemovalSkills:
             and not (strategy == Strategy.SERVO_RETRY and src == PartSource.TEMPLATE)
         ):
             return _Target(part_id, None, src.value, notes=["not registered by a scan"])
-        return _Target(part_id, self._estimate(part_id), src.value)
+        p = self._estimate(part_id)
+        if src == PartSource.TEMPLATE and p is not None:
+            # not seen by the scan: its nominal place, moved by the pack offset the scan measured
+            scans = self.store.events(plan_id=self.session.plan_id, kind="skill.scan.done")
+            if scans and "offset_m" in scans[-1].data:
+                p = p + np.asarray(scans[-1].data["offset_m"], dtype=float)
+        return _Target(part_id, p, src.value)
 
     # ---- one attempt --------------------------------------------------------------------------
     def _attempt(self, target: _Target, step: str, k: int) -> tuple[AttemptRecord, Evidence | None]:
@@ -348,7 +375,7 @@ class RemovalSkills:
         if step.startswith("spiral"):
             i = int(step[6:])
             r = self.retry.spiral_m[i]
-            ang = 2 * math.pi * (i % 3) / 3 + (math.pi / 3 if r > 0.002 else 0.0)
+            ang = 2 * math.pi * (i % 3) / 3 + (math.pi / 3 if i >= 3 else 0.0)
             p = p + r * np.array([math.cos(ang), math.sin(ang), 0.0])
         T_task = task_pose(self.spec, p)
         if target.reference is None:
