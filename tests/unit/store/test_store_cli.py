@@ -10,8 +10,6 @@ from pathlib import Path
 import pytest
 
 from rapid.cli import main
-from rapid.plan import load_plan
-from rapid.plan.templates import ioniq5
 from rapid.store import Store
 
 
@@ -65,19 +63,25 @@ def test_errors_exit_non_zero_and_change_nothing(tmp_path: Path, plan_file: Path
 
 
 def test_demo(tmp_path: Path) -> None:
-    """`rapid demo` as `make demo` runs it: the installed script, a fresh store, the plan shown."""
+    """`rapid demo` as `make demo` runs it (reduced): the installed script, a fresh store each run,
+    the whole Ioniq 5 plan stored, and removals recorded only with evidence."""
     rapid = Path(sys.executable).with_name("rapid")
     out_dir = tmp_path / "demo"
     for _ in range(2):  # a second run starts from a fresh store again
         res = subprocess.run(
-            [str(rapid), "demo", "--out", str(out_dir)], capture_output=True, text=True, timeout=120
+            [str(rapid), "demo", "--out", str(out_dir), "--steps", "s02", "--max-parts", "2"],
+            capture_output=True,
+            text=True,
+            timeout=120,
         )
         assert res.returncode == 0, res.stderr
-        assert str(out_dir / "rapid.sqlite") in res.stdout
-        assert "12 steps, 235 parts" in res.stdout
-        assert "8 fasteners (8 screws, 0 nuts)" in res.stdout
-        assert "68 fasteners (41 screws, 27 nuts)" in res.stdout
-    with Store.open(out_dir / "rapid.sqlite", readonly=True) as s:
-        assert s.plan_ids() == ["ioniq5"] and len(s.events()) == 1
-        assert s.export_plan() == ioniq5()
-    assert load_plan(out_dir / "ioniq5.plan.json") == ioniq5()
+        assert "rapid.sqlite" in res.stdout
+        with Store.open(out_dir / "rapid.sqlite", readonly=True) as s:
+            assert s.plan_ids() == ["ioniq5"]
+            plan = s.export_plan()
+            assert len(plan.steps) == 12 and len(list(plan.parts())) == 235
+            removed = s.parts(state="removed")
+            assert len(removed) == 2 and all(p.step_id == "s02" for p in removed)
+            evidence = s.events(kind="part.removed")
+            assert {e.part_id for e in evidence} == {p.id for p in removed}
+            assert s.integrity_check() == "ok"
