@@ -28,7 +28,7 @@ system-packages:
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade "pip>=24"
-	$(BIN)/python -m pip install -q -c constraints.txt -e ".[test,planning,peers,agent]"
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[test,peers,agent]"
 	$(BIN)/python -c "import rapid" && touch $(STAMP)
 
 demo: setup

@@ -35,9 +35,10 @@ def _ompl():
         from ompl import base as ob
         from ompl import geometric as og
         from ompl import util as ou
-    except ImportError as exc:  # pragma: no cover - the planning extra is installed in tests
+    except ImportError as exc:  # pragma: no cover - a default dependency
         raise PlanningError(
-            "the rrt and corridor planners need OMPL: pip install 'rapid-disassembly[planning]'"
+            "the rrt and corridor planners need OMPL (a default dependency): "
+            "pip install -c constraints.txt ompl"
         ) from exc
     ou.setLogLevel(ou.LogLevel.LOG_ERROR)
     return ob, og, ou
