@@ -314,7 +314,9 @@ def _bench(args: argparse.Namespace) -> int:
         for _, key in cols:
             v = r[key]
             if isinstance(v, float):
-                v = f"{v:.2f}" if key.endswith("rate") or key in ("median_wall_s",) else f"{v:.4g}"
+                v = f"{v:.2f}" if key.endswith("rate") or key == "median_wall_s" else f"{v:.0f}"
+                if key == "cost_usd":
+                    v = f"{r[key]:.4f}"
             cells.append("-" if v is None else str(v))
         table.add_row(*cells)
     Console(width=200).print(table)
