@@ -154,6 +154,10 @@ def run_demo(
         ]
         (out_dir / "report.md").write_text("\n".join(lines) + "\n")
     con.print("\n".join(lines[2:]))
+    from rapid.plan.show import console as plan_console
+    from rapid.plan.show import plan_table
+
+    plan_console().print(plan_table(plan, title="the Ioniq 5 plan as stored after the run"))
     con.print(f"3. report: {out_dir / 'report.md'}, {out_dir / 'report.json'}; wall "
               f"{time.perf_counter() - wall0:.0f} s")  # fmt: skip
     # with --max-parts the rest of the cover is left on purpose
