@@ -164,8 +164,13 @@ def scan_pack(
     from rapid.perception.detector import load_detector
 
     s = settings or ScanSettings()
-    detector = detector or load_detector("onnx", score_threshold=s.score_threshold)
-    memory = memory or ObjectMemory(rule=s.rule, merge_distance_m=s.merge_distance_m)
+    detector = (
+        detector
+        if detector is not None
+        else load_detector("onnx", score_threshold=s.score_threshold)
+    )
+    if memory is None:  # (an empty memory is falsy: it has a length)
+        memory = ObjectMemory(rule=s.rule, merge_distance_m=s.merge_distance_m)
     poses = scan_camera_poses(
         spec, height_m=s.height_m, overlap=s.overlap, region_battery=s.region_battery
     )
