@@ -197,6 +197,12 @@ def scan_pack(
         nominal = [
             n for n, p in zip(nominal, pb, strict=True) if x0 <= p[0] <= x1 and y0 <= p[1] <= y1
         ]
+
+        def _inside(p_world: np.ndarray) -> bool:
+            p = T_bw[:3, :3] @ p_world + T_bw[:3, 3]
+            return bool(x0 <= p[0] <= x1 and y0 <= p[1] <= y1)
+
+        objs = [o for o in objs if _inside(o.p_world)]
     observed = [Observed(o.id, o.label, o.p_world, o.probability) for o in objs]
     reg = register(nominal, observed, max_match_m=s.max_match_m)
     new_plan = update_plan(plan, reg, spec.T_world_battery())
