@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
 from rapid.perception.dataset import tile_boxes, write_dataset
 from rapid.perception.labels import PART_LABELS, detector_class, normalise_label
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # off-screen rendering on the CPU
 
 
 def test_tile_boxes_clips_and_drops() -> None:
