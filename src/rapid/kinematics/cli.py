@@ -136,7 +136,7 @@ def _bench_ik(args: argparse.Namespace) -> int:
             f"; same solution sets: "
             + ", ".join(f"{k} {v:.1%}" for k, v in c["peer_agreement"].items())
         )
-    console.print("paper figures: ../shared/reference/FIGURES.md (the research cell, not ours)")
+    console.print("paper figures: the research paper's IK table (the research cell, not ours)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)

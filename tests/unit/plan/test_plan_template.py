@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +18,9 @@ from rapid.plan.arpa import (
 from rapid.plan.templates import TEMPLATES, ioniq5, template
 from rapid.plan.templates.hyundai_ioniq5 import cover_fasteners
 
-REFERENCE = Path(__file__).resolve().parents[4] / "shared" / "reference"
+# SHA-256 of the research system's published parts list (correlllab/arpa_ws,
+# hyundai_ioniq_parts_list.json), of which the package holds a copy.
+RESEARCH_SCAN_SHA256 = "710b63e45b24f3cfce05900fdc25160896dbf8ec14a2c0a435c817c73214fcd6"
 
 # Table I of the paper: (description, time s, workers, count or None)
 TABLE_I = [
@@ -121,10 +122,12 @@ def test_ghost_only_fasteners_are_flagged(plan) -> None:
 
 
 def test_packaged_scan_is_the_reference_file() -> None:
-    ref = REFERENCE / "data" / "arpa_ws_hyundai_ioniq_parts_list.json"
-    if not ref.exists():
-        pytest.skip("reference data not next to this checkout")
-    data = json.loads(ref.read_text())
+    import hashlib
+    from importlib import resources
+
+    raw = resources.files("rapid.plan").joinpath("data/arpa_ws_hyundai_ioniq_parts_list.json")
+    assert hashlib.sha256(raw.read_bytes()).hexdigest() == RESEARCH_SCAN_SHA256
+    data = json.loads(raw.read_text())
     assert {e.key: list(e.p) for e in read_research_scan()} == data
 
 
