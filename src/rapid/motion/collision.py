@@ -367,7 +367,7 @@ class CollisionModel:
         n = self.segment_steps(q_a, q_b, local)
         if n <= 1:
             return np.empty((0, 7))
-        k = _bisection_order(n) if bisection else np.arange(1, n, dtype=float)
+        k = np.array(bisection_order(n), dtype=float) if bisection else np.arange(1, n, dtype=float)
         return q_a + (k / n)[:, None] * (q_b - q_a)
 
     def segment_free(self, q_a: np.ndarray, q_b: np.ndarray) -> bool:
@@ -397,23 +397,30 @@ class CollisionModel:
         return None
 
 
-def _bisection_order(n: int) -> np.ndarray:
-    """The integers 1..n-1 in bisection (van der Corput-like) order: middle first."""
-    out: list[int] = []
-    seen = {0, n}
-    level = [(0, n)]
-    while level:
-        nxt = []
-        for lo, hi in level:
-            if hi - lo < 2:
-                continue
-            mid = (lo + hi) // 2
-            if mid not in seen:
-                seen.add(mid)
-                out.append(mid)
-            nxt += [(lo, mid), (mid, hi)]
-        level = nxt
-    return np.array(out, dtype=float)
+_BISECTION: dict[int, list[int]] = {}
+
+
+def bisection_order(n: int) -> list[int]:
+    """The integers 1..n-1 in bisection (van der Corput-like) order, middle first; cached."""
+    out = _BISECTION.get(n)
+    if out is None:
+        out = []
+        seen = {0, n}
+        level = [(0, n)]
+        while level:
+            nxt = []
+            for lo, hi in level:
+                if hi - lo < 2:
+                    continue
+                mid = (lo + hi) // 2
+                if mid not in seen:
+                    seen.add(mid)
+                    out.append(mid)
+                nxt += [(lo, mid), (mid, hi)]
+            level = nxt
+        if len(_BISECTION) < 4096:  # bounded: segment lengths vary without limit
+            _BISECTION[n] = out
+    return out
 
 
 def _rotate(quat_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:

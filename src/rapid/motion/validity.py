@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from rapid.errors import PlanningError, WorkspaceViolation
-from rapid.motion.collision import CollisionModel
+from rapid.motion.collision import CollisionModel, bisection_order
 from rapid.motion.corridor import Corridor
 
 __all__ = ["StateValidity", "JOINT_LABELS"]
@@ -123,7 +123,7 @@ class StateValidity:
         if n <= 1:
             return True
         inset = self.inset_m
-        return all(self._load_ok(q_a + (k / n) * dq, inset) for k in _bisection(n))
+        return all(self._load_ok(q_a + (k / n) * dq, inset) for k in bisection_order(n))
 
     def path_ok(self, path: np.ndarray) -> bool:
         """Every vertex valid (the first and last without the inset, the others with it) and
@@ -148,7 +148,7 @@ class StateValidity:
         inset = self.inset_m
         for i in np.flatnonzero(steps > 1):
             m = int(steps[i])
-            for k in _bisection(m):
+            for k in bisection_order(m):
                 if not self._load_ok(path[i] + (k / m) * dq[i], inset):
                     return False
         return True
@@ -187,29 +187,3 @@ class StateValidity:
         if msg.startswith("in collision") or msg.endswith("corridor"):
             raise PlanningError(f"{what}: {msg}")
         raise WorkspaceViolation(f"{what}: {msg}")
-
-
-_BISECTION: dict[int, list[int]] = {}
-
-
-def _bisection(n: int) -> list[int]:
-    """1..n-1 in bisection order (middle first), cached."""
-    out = _BISECTION.get(n)
-    if out is None:
-        out = []
-        seen = {0, n}
-        level = [(0, n)]
-        while level:
-            nxt = []
-            for lo, hi in level:
-                if hi - lo < 2:
-                    continue
-                mid = (lo + hi) // 2
-                if mid not in seen:
-                    seen.add(mid)
-                    out.append(mid)
-                nxt += [(lo, mid), (mid, hi)]
-            level = nxt
-        if len(_BISECTION) < 4096:
-            _BISECTION[n] = out
-    return out
