@@ -250,9 +250,11 @@ def test_driver_survives_a_datagram_flood():
         ) as nr:
             udp_port = nr._udp.getsockname()[1]
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                for _ in range(300):
+                for i in range(300):
                     n = rng.randrange(0, 300)
                     s.sendto(bytes(rng.randrange(256) for _ in range(n)), ("127.0.0.1", udp_port))
+                    if i % 25 == 24:  # paced so a busy CI runner's socket buffer does not drop them
+                        time.sleep(0.002)
                 header = struct.pack("<4sIIHHBB", b"RNI1", 0, 0, 2000, 201, 0, 0)
                 s.sendto(header + b"\x00" * 402, ("127.0.0.1", udp_port))  # n too large
             since = time.monotonic()
@@ -260,5 +262,8 @@ def test_driver_survives_a_datagram_flood():
             while len(nr.current(since_s=since)) < 20 and time.monotonic() < deadline:
                 time.sleep(0.01)
             assert len(nr.current(since_s=since)) >= 20  # the real stream still arrives
+            deadline = time.monotonic() + 3.0  # the receiver thread may still be draining the junk
+            while nr.malformed_datagrams < 290 and time.monotonic() < deadline:
+                time.sleep(0.01)
             assert nr.malformed_datagrams >= 290
             assert all(t.is_alive() for t in nr._threads)
