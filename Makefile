@@ -1,18 +1,22 @@
 # RAPID — the two commands a newcomer runs are `make demo` and `make test`.
 # Both run `make setup` first: a venv in .venv, the package and its pinned dependencies, and the
 # Debian packages the off-screen renderer needs. Setup is idempotent and fast when already done.
+# Orocos KDL (python3-pykdl, the IK benchmark's baseline) is optional: when Debian has it, setup
+# installs it and links its binding into the venv; without it the baseline runs in Python.
 
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.rapid-installed
 DEB_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6
+DEB_OPTIONAL := python3-pykdl
+SYSTEM_PY := /usr/lib/python3/dist-packages
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test lint format clean system-packages
+.PHONY: setup demo test lint format clean system-packages system-kdl
 
-setup: system-packages $(STAMP)
+setup: system-packages $(STAMP) system-kdl
 
 system-packages:
 	@missing=""; for p in $(DEB_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
@@ -24,6 +28,23 @@ system-packages:
 	    echo "warning: missing Debian packages:$$missing (run as root or install them; rendering needs them)"; \
 	  fi; \
 	fi
+	@for p in $(DEB_OPTIONAL); do dpkg -s $$p >/dev/null 2>&1 && continue; \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing optional Debian package: $$p"; \
+	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$p >/dev/null 2>&1 \
+	      || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$p) \
+	      || echo "note: $$p is not available; the IK benchmark's KDL baseline will run in Python"; \
+	  fi; \
+	done
+
+# The Debian binding is built for CPython 3.11's stable ABI of this system: link it (only it, not the
+# whole dist-packages) into the venv when the extension suffix matches.
+system-kdl: $(STAMP)
+	@so="$(SYSTEM_PY)/PyKDL$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_config_var("EXT_SUFFIX"))')"; \
+	site="$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["platlib"])')"; \
+	if [ -f "$$so" ]; then ln -sf "$$so" "$$site/"; \
+	elif [ ! -e "$$site/$$(basename $$so)" ]; then \
+	  echo "note: no Orocos KDL binding for this Python; the IK benchmark's KDL baseline runs in Python"; fi
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)

@@ -1,7 +1,9 @@
-"""The iterative baseline: a KDL-equivalent Newton-Raphson IK over the same 7-DoF chain.
+"""The iterative baseline: KDL's Newton-Raphson IK over the same 7-DoF chain, in two backends.
 
-Same algorithm and defaults as Orocos KDL's `ChainIkSolverPos_NR_JL` with `ChainIkSolverVel_pinv`
-(the solver behind MoveIt's KDL plugin), in Python so that it runs without KDL:
+`OrocosKdlSolver` runs the real Orocos KDL (C++, `PyKDL`, Debian's `python3-pykdl`, which `make setup`
+installs and links into the venv); `KdlNrJlSolver` re-implements the same algorithm in Python so the
+baseline also runs where KDL is not installed. Both are `ChainIkSolverPos_NR_JL` with
+`ChainIkSolverVel_pinv` (the solver behind MoveIt's KDL plugin) and KDL's defaults:
 
     q = q_init
     repeat at most maxiter (100) times:
@@ -14,9 +16,13 @@ Same algorithm and defaults as Orocos KDL's `ChainIkSolverPos_NR_JL` with `Chain
 point at the tip, expressed in the base). With restarts (`solve_restarts`) the first seed is the
 current configuration and the others are uniform within the joint limits, as MoveIt does; it stops
 at the first converged solution that also passes `accept` (the same validity filters as the
-analytical solver), else it reports failure.
+analytical solver), else it reports failure. Only the NR attempts are timed: the `accept` / `score`
+checks run outside the clock, so the baseline gets its filters for free (our numpy filter costs more
+than a C++ NR solve, and counting it would flatter the closed form).
 
-The loop works on Python floats (FK, Jacobian, twist) and calls numpy only for the 6 x 7 SVD: numpy
+The C++ library is the reference: from the same seed the Python re-implementation converges on the
+same goals to the same configuration (a test checks this), only several times slower. The Python loop
+works on Python floats (FK, Jacobian, twist) and calls numpy only for the 6 x 7 SVD: numpy
 call overhead would dominate at this size, and the benchmark's 1000 poses x 50 seeds must run in
 minutes.
 """
@@ -33,7 +39,17 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.errors import KinematicsError
 
-__all__ = ["KdlNrJlSolver", "KdlResult", "KDL_EPS", "KDL_MAXITER", "KDL_PINV_EPS"]
+__all__ = [
+    "KdlNrJlSolver",
+    "OrocosKdlSolver",
+    "KdlResult",
+    "KDL_EPS",
+    "KDL_MAXITER",
+    "KDL_PINV_EPS",
+    "KDL_BACKENDS",
+    "orocos_kdl_available",
+    "make_kdl_solver",
+]
 
 KDL_EPS = 1e-6
 """`ChainIkSolverPos_NR_JL` default tolerance on every twist component [m, rad]."""
@@ -51,15 +67,15 @@ class KdlResult:
         q: `(7,)` final configuration of the accepted attempt, else of the last attempt.
         success: converged and accepted.
         converged: some attempt converged (accepted or not).
-        iterations: NR iterations over all attempts.
+        iterations: NR iterations over all attempts (None: the C++ solver does not report them).
         attempts: seeds tried.
-        time_s: wall time [s].
+        time_s: wall time of the NR attempts [s] (the accept / score checks are not counted).
     """
 
     q: np.ndarray
     success: bool
     converged: bool
-    iterations: int
+    iterations: int | None
     attempts: int
     time_s: float
 
@@ -96,7 +112,92 @@ def _rotvec(R: list[list[float]]) -> tuple[float, float, float]:
     return x * math.pi, y * math.pi, z * math.pi
 
 
-class KdlNrJlSolver:
+class _RestartingSolver:
+    """Seeds, restarts and best-of-seeds shared by both backends (they differ only in `solve`)."""
+
+    spec: CellSpec
+
+    def solve(
+        self, T_world_tcp: np.ndarray, q_init: np.ndarray
+    ) -> tuple[np.ndarray, bool, int | None]:
+        raise NotImplementedError
+
+    def _seeds(
+        self, q_current: np.ndarray, seeds: int, rng: np.random.Generator | None
+    ) -> Iterator[np.ndarray]:
+        """`q_current`, then `seeds - 1` configurations uniform within the joint limits."""
+        if seeds < 1:
+            raise KinematicsError(f"seeds must be >= 1, got {seeds}")
+        if seeds > 1 and rng is None:
+            raise KinematicsError("random restarts need an rng (np.random.default_rng(seed))")
+        yield np.asarray(q_current, dtype=float)
+        for _ in range(seeds - 1):
+            yield rng.uniform(self.spec.q_lower, self.spec.q_upper)
+
+    def solve_restarts(
+        self,
+        T_world_tcp: np.ndarray,
+        q_current: np.ndarray,
+        seeds: int = 1,
+        rng: np.random.Generator | None = None,
+        accept: Callable[[np.ndarray], bool] | None = None,
+    ) -> KdlResult:
+        """Up to `seeds` attempts: `q_current` first, then uniform random seeds within limits.
+
+        Stops at the first converged solution that `accept` (default: any) passes. `time_s`
+        counts the attempts only, not `accept`.
+        """
+        clock = time.perf_counter
+        spent = 0.0
+        total: int | None = 0
+        converged_any = False
+        q = np.asarray(q_current, dtype=float)
+        for k, seed in enumerate(self._seeds(q_current, seeds, rng)):
+            t0 = clock()
+            q, conv, it = self.solve(T_world_tcp, seed)
+            spent += clock() - t0
+            total = None if it is None or total is None else total + it
+            if conv:
+                converged_any = True
+                if accept is None or accept(q):
+                    return KdlResult(q, True, True, total, k + 1, spent)
+        return KdlResult(q, False, converged_any, total, seeds, spent)
+
+    def solve_best(
+        self,
+        T_world_tcp: np.ndarray,
+        q_current: np.ndarray,
+        seeds: int,
+        rng: np.random.Generator,
+        score: Callable[[np.ndarray], float | None],
+    ) -> KdlResult:
+        """All `seeds` attempts (`q_current` first, then uniform within limits); the converged
+        solution with the lowest `score` wins (`None`: rejected by the filters).
+
+        This is the iterative answer to "which configuration is best", the question the closed
+        form answers by enumeration: like TRAC-IK's `Distance` mode it keeps solving after the
+        first success, because one converged seed says nothing about the configurations it missed.
+        `time_s` counts the attempts only, not `score`.
+        """
+        clock = time.perf_counter
+        spent = 0.0
+        total: int | None = 0
+        converged_any = False
+        best_q, best_score = np.asarray(q_current, dtype=float), math.inf
+        for seed in self._seeds(q_current, seeds, rng):
+            t0 = clock()
+            q, conv, it = self.solve(T_world_tcp, seed)
+            spent += clock() - t0
+            total = None if it is None or total is None else total + it
+            if conv:
+                converged_any = True
+                value = score(q)
+                if value is not None and value < best_score:
+                    best_q, best_score = q, value
+        return KdlResult(best_q, math.isfinite(best_score), converged_any, total, seeds, spent)
+
+
+class KdlNrJlSolver(_RestartingSolver):
     """KDL-equivalent NR_JL position IK on the cell's 7-DoF chain (see the module docstring).
 
     Args:
@@ -233,70 +334,111 @@ class KdlNrJlSolver:
                 q[j] = qmin[j] if x < qmin[j] else (qmax[j] if x > qmax[j] else x)
         return np.array(q), False, self.maxiter
 
-    def _seeds(
-        self, q_current: np.ndarray, seeds: int, rng: np.random.Generator | None
-    ) -> Iterator[np.ndarray]:
-        """`q_current`, then `seeds - 1` configurations uniform within the joint limits."""
-        if seeds < 1:
-            raise KinematicsError(f"seeds must be >= 1, got {seeds}")
-        if seeds > 1 and rng is None:
-            raise KinematicsError("random restarts need an rng (np.random.default_rng(seed))")
-        yield np.asarray(q_current, dtype=float)
-        for _ in range(seeds - 1):
-            yield rng.uniform(self.spec.q_lower, self.spec.q_upper)
 
-    def solve_restarts(
+def orocos_kdl_available() -> bool:
+    """Whether the Orocos KDL Python binding (`PyKDL`) imports."""
+    try:
+        import PyKDL  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class OrocosKdlSolver(_RestartingSolver):
+    """The real Orocos KDL `ChainIkSolverPos_NR_JL` (C++) on the cell's 7-DoF chain.
+
+    The chain is built from the spec exactly as `forward_kinematics` reads it: a prismatic segment
+    along the gantry axis in `world` ending at the UR base (`T_world_base(0)`), the six DH segments
+    (`Frame.DH(a, alpha, d, 0)` after a `RotZ` joint: `Rz(q) Tz(d) Tx(a) Rx(alpha)`), and a fixed
+    segment for `tool0 -> tcp`. Each call converts the goal and seed to KDL types and the answer
+    back to numpy, inside the timing, as the peers' Python bindings are timed.
+
+    Raises:
+        KinematicsError: `PyKDL` is not installed (Debian: `apt install python3-pykdl`, then
+            `make setup` links it into the venv).
+    """
+
+    def __init__(
         self,
-        T_world_tcp: np.ndarray,
-        q_current: np.ndarray,
-        seeds: int = 1,
-        rng: np.random.Generator | None = None,
-        accept: Callable[[np.ndarray], bool] | None = None,
-    ) -> KdlResult:
-        """Up to `seeds` attempts: `q_current` first, then uniform random seeds within limits.
+        spec: CellSpec,
+        eps: float = KDL_EPS,
+        maxiter: int = KDL_MAXITER,
+        pinv_eps: float = KDL_PINV_EPS,
+    ):
+        try:
+            import PyKDL as kdl
+        except ImportError:
+            raise KinematicsError(
+                "the Orocos KDL backend needs PyKDL (Debian: apt install python3-pykdl, then "
+                "make setup links it into the venv); the 'python' backend runs without it"
+            ) from None
+        if not eps > 0 or maxiter < 1 or not pinv_eps > 0:
+            raise KinematicsError(
+                f"need eps > 0, maxiter >= 1, pinv_eps > 0; got {eps}, {maxiter}, {pinv_eps}"
+            )
+        self.spec = spec
+        self.eps, self.maxiter, self.pinv_eps = float(eps), int(maxiter), float(pinv_eps)
+        self._kdl = kdl
 
-        Stops at the first converged solution that `accept` (default: any) passes.
-        """
-        t0 = time.perf_counter()
-        total = 0
-        converged_any = False
-        q = np.asarray(q_current, dtype=float)
-        for k, seed in enumerate(self._seeds(q_current, seeds, rng)):
-            q, conv, it = self.solve(T_world_tcp, seed)
-            total += it
-            if conv:
-                converged_any = True
-                if accept is None or accept(q):
-                    return KdlResult(q, True, True, total, k + 1, time.perf_counter() - t0)
-        return KdlResult(q, False, converged_any, total, seeds, time.perf_counter() - t0)
+        def frame(T: np.ndarray):
+            return kdl.Frame(
+                kdl.Rotation(*np.asarray(T)[:3, :3].ravel().tolist()),
+                kdl.Vector(*np.asarray(T)[:3, 3].tolist()),
+            )
 
-    def solve_best(
-        self,
-        T_world_tcp: np.ndarray,
-        q_current: np.ndarray,
-        seeds: int,
-        rng: np.random.Generator,
-        score: Callable[[np.ndarray], float | None],
-    ) -> KdlResult:
-        """All `seeds` attempts (`q_current` first, then uniform within limits); the converged
-        solution with the lowest `score` wins (`None`: rejected by the filters).
+        T_wb0 = spec.T_world_gantry(0.0) @ spec.T_gantry_urbase()
+        axis = spec.gantry.origin.matrix()[:3, :3] @ spec.gantry.axis.array()
+        chain = kdl.Chain()
+        rail = kdl.Joint(kdl.Vector(0, 0, 0), kdl.Vector(*axis.tolist()), kdl.Joint.TransAxis)
+        chain.addSegment(kdl.Segment(rail, frame(T_wb0)))
+        for row in spec.arm.dh:
+            dh = kdl.Frame.DH(row.a, row.alpha, row.d, 0.0)
+            chain.addSegment(kdl.Segment(kdl.Joint(kdl.Joint.RotZ), dh))
+        chain.addSegment(kdl.Segment(kdl.Joint(kdl.Joint.Fixed), frame(spec.T_tool0_tcp())))
+        self._chain = chain
+        self._fk = kdl.ChainFkSolverPos_recursive(chain)
+        self._vel = kdl.ChainIkSolverVel_pinv(chain, self.pinv_eps)
+        self._ik = kdl.ChainIkSolverPos_NR_JL(
+            chain, self._joints(spec.q_lower), self._joints(spec.q_upper), self._fk, self._vel,
+            self.maxiter, self.eps,
+        )  # fmt: skip
+        self._out = kdl.JntArray(7)
 
-        This is the iterative answer to "which configuration is best", the question the closed
-        form answers by enumeration: like TRAC-IK's `Distance` mode it keeps solving after the
-        first success, because one converged seed says nothing about the configurations it missed.
-        """
-        t0 = time.perf_counter()
-        total = 0
-        converged_any = False
-        best_q, best_score = np.asarray(q_current, dtype=float), math.inf
-        for seed in self._seeds(q_current, seeds, rng):
-            q, conv, it = self.solve(T_world_tcp, seed)
-            total += it
-            if conv:
-                converged_any = True
-                value = score(q)
-                if value is not None and value < best_score:
-                    best_q, best_score = q, value
-        return KdlResult(
-            best_q, math.isfinite(best_score), converged_any, total, seeds, time.perf_counter() - t0
-        )
+    def _joints(self, q: np.ndarray):
+        a = self._kdl.JntArray(7)
+        for i, v in enumerate(np.asarray(q, dtype=float).tolist()):
+            a[i] = v
+        return a
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """`T_world_tcp` of KDL's own FK (tests check it against `forward_kinematics`)."""
+        f = self._kdl.Frame()
+        self._fk.JntToCart(self._joints(q), f)
+        T = np.eye(4)
+        for i in range(3):
+            for j in range(3):
+                T[i, j] = f.M[i, j]
+            T[i, 3] = f.p[i]
+        return T
+
+    def solve(self, T_world_tcp: np.ndarray, q_init: np.ndarray) -> tuple[np.ndarray, bool, None]:
+        """One NR_JL attempt from `q_init`: `(q, converged, None)` (KDL reports no count)."""
+        kdl = self._kdl
+        G = np.asarray(T_world_tcp, dtype=float)
+        goal = kdl.Frame(kdl.Rotation(*G[:3, :3].ravel().tolist()), kdl.Vector(*G[:3, 3].tolist()))
+        out = self._out
+        rc = self._ik.CartToJnt(self._joints(q_init), goal, out)
+        return np.array([out[i] for i in range(7)]), rc >= 0, None
+
+
+KDL_BACKENDS = ("auto", "orocos", "python")
+"""`auto`: Orocos KDL when `PyKDL` imports, else the Python re-implementation."""
+
+
+def make_kdl_solver(spec: CellSpec, backend: str = "auto") -> KdlNrJlSolver | OrocosKdlSolver:
+    """The baseline solver of `backend` (see `KDL_BACKENDS`)."""
+    if backend not in KDL_BACKENDS:
+        raise KinematicsError(f"unknown KDL backend {backend!r}; choose one of {KDL_BACKENDS}")
+    if backend == "orocos" or (backend == "auto" and orocos_kdl_available()):
+        return OrocosKdlSolver(spec)
+    return KdlNrJlSolver(spec)

@@ -1,4 +1,5 @@
-"""KDL-equivalent NR_JL baseline: its own FK / Jacobian, convergence, limits, restarts."""
+"""KDL NR_JL baseline: the Python re-implementation's FK / Jacobian, convergence, limits, restarts,
+and its agreement with the Orocos KDL C++ library (PyKDL) from the same seeds."""
 
 from __future__ import annotations
 
@@ -11,7 +12,16 @@ from rapid.cell.spec import CellSpec
 from rapid.errors import KinematicsError
 from rapid.geometry import rot_x, rot_y, rot_z
 from rapid.kinematics import GantryIK, fk_tcp, jacobian
-from rapid.kinematics.kdl_baseline import KDL_EPS, KDL_MAXITER, KdlNrJlSolver, _rotvec
+from rapid.kinematics.bench import sample_goal_poses
+from rapid.kinematics.kdl_baseline import (
+    KDL_EPS,
+    KDL_MAXITER,
+    KdlNrJlSolver,
+    OrocosKdlSolver,
+    _rotvec,
+    make_kdl_solver,
+    orocos_kdl_available,
+)
 
 SPEC = CellSpec.default()
 KDL = KdlNrJlSolver(SPEC)
@@ -96,3 +106,90 @@ def test_bad_arguments():
         KDL.solve_restarts(fk_tcp(SPEC, HOME), HOME, seeds=5)
     with pytest.raises(KinematicsError, match="seeds"):
         KDL.solve_restarts(fk_tcp(SPEC, HOME), HOME, seeds=0)
+
+
+def test_unknown_backend_is_refused():
+    with pytest.raises(KinematicsError, match="backend"):
+        make_kdl_solver(SPEC, "trac-ik")
+    assert isinstance(make_kdl_solver(SPEC, "python"), KdlNrJlSolver)
+
+
+def test_filter_checks_are_not_timed():
+    """The baseline gets its validity checks for free: a slow accept does not add to time_s."""
+    import time
+
+    T = fk_tcp(SPEC, HOME)
+
+    def slow_reject(q):
+        time.sleep(0.02)
+        return False
+
+    r = KDL.solve_restarts(T, HOME, seeds=3, rng=np.random.default_rng(0), accept=slow_reject)
+    assert r.converged and not r.success
+    assert r.time_s < 0.05  # three 20 ms checks would take 60 ms
+
+
+needs_pykdl = pytest.mark.skipif(
+    not orocos_kdl_available(),
+    reason="PyKDL not installed (Debian python3-pykdl; make setup links it into the venv)",
+)
+
+
+@needs_pykdl
+def test_orocos_chain_fk_equals_the_packages():
+    kdl = OrocosKdlSolver(SPEC)
+    assert isinstance(make_kdl_solver(SPEC, "auto"), OrocosKdlSolver)
+    for q in np.random.default_rng(1).uniform(SPEC.q_lower, SPEC.q_upper, (20, 7)):
+        np.testing.assert_allclose(kdl.fk(q), fk_tcp(SPEC, q), atol=1e-12)
+
+
+@needs_pykdl
+def test_python_reimplementation_agrees_with_orocos_kdl():
+    """Same seed, same goals: the re-implementation converges where the C++ library does and to
+    the same configuration; only long, chaotic iterations (rounding amplified) may part ways."""
+    kdl = OrocosKdlSolver(SPEC)
+    goals = sample_goal_poses(SPEC, 120, np.random.default_rng(5))
+    conv_py = conv_c = short = 0
+    for T in goals.T_world_tcp:
+        q_py, ok_py, it = KDL.solve(T, HOME)
+        q_c, ok_c, _ = kdl.solve(T, HOME)
+        conv_py += ok_py
+        conv_c += ok_c
+        if ok_c:
+            assert SPEC.within_limits(q_c)
+            assert np.abs(fk_tcp(SPEC, q_c) - T)[:3, 3].max() < 1e-6
+        if ok_py and it <= 15:
+            short += 1
+            assert ok_c
+            np.testing.assert_allclose(q_c, q_py, atol=1e-5)
+    assert short > 80
+    assert abs(conv_py - conv_c) <= 2
+
+
+@needs_pykdl
+def test_orocos_restarts_reach_every_goal_and_respect_the_filters():
+    kdl = OrocosKdlSolver(SPEC)
+    ik = GantryIK(SPEC)
+    goals = sample_goal_poses(SPEC, 20, np.random.default_rng(6))
+    for T in goals.T_world_tcp:
+        r = kdl.solve_restarts(T, HOME, seeds=50, rng=np.random.default_rng(0), accept=ik.is_valid)
+        assert r.success and r.iterations is None and 1 <= r.attempts <= 50
+        assert ik.is_valid(r.q)
+        assert np.abs(fk_tcp(SPEC, r.q) - T)[:3, 3].max() < 1e-6
+
+
+def test_orocos_backend_without_pykdl_says_how_to_get_it(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_pykdl(name, *args, **kwargs):
+        if name == "PyKDL":
+            raise ImportError("No module named 'PyKDL'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_pykdl)
+    assert not orocos_kdl_available()
+    with pytest.raises(KinematicsError, match="python3-pykdl"):
+        OrocosKdlSolver(SPEC)
+    assert isinstance(make_kdl_solver(SPEC, "auto"), KdlNrJlSolver)
