@@ -278,6 +278,9 @@ class GantryIK:
         weights: cost weights (default: the paper's).
         filters: validity filters (default: the paper's, clearance from the spec).
         gantry_offsets_m: candidate offsets from the current gantry position [m].
+        backend: "compiled" (numba kernels, `rapid.kinematics.compiled`), "numpy", or "auto" (compiled
+            when numba imports, else numpy). Both give the same solutions (see the module
+            docstring); the one in use is `self.backend`. `evaluate` is numpy in both.
     """
 
     def __init__(
@@ -286,6 +289,7 @@ class GantryIK:
         weights: IKWeights | None = None,
         filters: IKFilters | None = None,
         gantry_offsets_m: tuple[float, ...] | np.ndarray = DEFAULT_GANTRY_OFFSETS_M,
+        backend: Literal["auto", "compiled", "numpy"] = "auto",
     ):
         self.spec = spec
         self.weights = weights or IKWeights()
@@ -320,6 +324,8 @@ class GantryIK:
         self._up_b = tuple(float(v) for v in T_bg[:3, 2])  # plate normal (gantry z), base frame
         arm = self.core
         self._manip_dh = (arm.d1, arm.a2, arm.a3, arm.d4, arm.d5)
+        self._kernels = None
+        self.backend: Literal["compiled", "numpy"] = self._select_backend(backend)
 
     # ---- public --------------------------------------------------------------------------------
     def gantry_candidates(self, q0_current: float) -> np.ndarray:
@@ -339,6 +345,11 @@ class GantryIK:
             q_current: `(7,)` current configuration [m, rad]; the joint distance is measured from
                 it and the gantry candidates are centred on `q_current[0]`.
         """
+        if self._kernels is not None:
+            return self._solve_compiled(T_world_tcp, q_current)
+        return self._solve_numpy(T_world_tcp, q_current)
+
+    def _solve_numpy(self, T_world_tcp: np.ndarray, q_current: np.ndarray) -> IKResult:
         T = _check_pose(T_world_tcp, "T_world_tcp", batch=False)
         qc = self._check_q(q_current, 1)[0]
         g = self.gantry_candidates(float(qc[0]))
@@ -386,6 +397,8 @@ class GantryIK:
         qc = self._check_q(q_current, n)
         if chunk < 1:
             raise KinematicsError(f"chunk must be >= 1, got {chunk}")
+        if self._kernels is not None:
+            return self._batch_compiled(T, qc)
         parts = [self._batch(T[s : s + chunk], qc[s : s + chunk]) for s in range(0, n, chunk)]
         if len(parts) == 1:
             return parts[0]
@@ -514,6 +527,101 @@ class GantryIK:
         return bool(self.evaluate(np.asarray(q, dtype=float).reshape(7))["valid"])
 
     # ---- internals -----------------------------------------------------------------------------
+    def _select_backend(self, backend: str) -> Literal["compiled", "numpy"]:
+        if backend not in ("auto", "compiled", "numpy"):
+            raise KinematicsError(f"backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
+        if backend == "numpy":
+            return "numpy"
+        try:
+            from rapid.kinematics import compiled
+        except ImportError as exc:
+            if backend == "compiled":
+                raise KinematicsError(
+                    f"backend='compiled' needs numba ({exc}); install it "
+                    "(`pip install numba`) or use backend='numpy'"
+                ) from None
+            return "numpy"
+        self._kernels = compiled
+        W = self.weights
+        self._params = compiled.pack_params(
+            dh=(self.core.d1, self.core.a2, self.core.a3, self.core.d4, self.core.d5, self.core.d6),
+            c3_off=self.core._c3_off,
+            k_c3=self.core._k_c3,
+            singular_tol=self.core.singular_tol,
+            q_lower=self.q_lower,
+            q_upper=self.q_upper,
+            joint_weights=self._w,
+            cost_weights=(W.joint, W.proximity, W.area),
+            plate_b=self._plate_b,
+            up_b=self._up_b,
+            min_clearance_m=self.min_clearance_m,
+            min_triangle_area_m2=self.filters.min_triangle_area_m2,
+            vertical=self.filters.clearance == "vertical",
+            below_plate=self.filters.triangle_below_plate,
+            axis_base=self._axis_base,
+            R_bw=self._R_bw,
+            p_wb0=self._p_wb0,
+            R_tcp_tool0=self._R_tcp_tool0,
+            p_tcp_tool0=self._p_tcp_tool0,
+            travel=self._travel,
+            off_range=self._off_range,
+        )
+        self._solve_one = compiled.solve_one
+        return "compiled"
+
+    def _solve_compiled(self, T_world_tcp: np.ndarray, q_current: np.ndarray) -> IKResult:
+        """`solve` in one kernel call; input errors raise the numpy path's messages."""
+        T = np.ascontiguousarray(T_world_tcp, dtype=float)
+        qc = np.ascontiguousarray(q_current, dtype=float)
+        if T.shape != (4, 4):
+            _check_pose(T, "T_world_tcp", batch=False)  # raises
+        if qc.shape != (7,):
+            qc = self._check_q(qc, 1)[0]  # (1, 7) is accepted, anything else raises
+        status, q, v, fam, g = self._solve_one(T, qc, self.gantry_offsets_m, self._params)
+        if status:
+            _check_pose(T, "T_world_tcp", batch=False)
+            self._check_q(qc, 1)
+            return self._solve_numpy(T, qc)  # not reached: the checks above raise
+        r = object.__new__(IKResult)  # the frozen dataclass without its per-field setattr
+        r.__dict__.update(
+            q=q,
+            cost=v[0],
+            joint_distance=v[1],
+            proximity=v[2],
+            area_penalty=v[3],
+            clearance_m=v[4],
+            triangle_area_m2=v[5],
+            manipulability=v[6],
+            family=fam,
+            candidates=8 * len(g),
+            gantry_candidates_m=g,
+        )
+        return r
+
+    def _batch_compiled(self, T: np.ndarray, qc: np.ndarray) -> IKBatchResult:
+        R_b, p_b = self._base_tool0(T)
+        q, v, fam, n_valid, cand, g = self._kernels.solve_many(
+            np.ascontiguousarray(R_b),
+            np.ascontiguousarray(p_b),
+            np.ascontiguousarray(qc),
+            self.gantry_offsets_m,
+            self._params,
+        )
+        return IKBatchResult(
+            q=q,
+            cost=v[0],
+            joint_distance=v[1],
+            proximity=v[2],
+            area_penalty=v[3],
+            clearance_m=v[4],
+            triangle_area_m2=v[5],
+            manipulability=v[6],
+            family=fam,
+            n_valid=n_valid,
+            candidates=cand,
+            gantry_candidates_m=g,
+        )
+
     def _check_q(self, q: np.ndarray, n: int) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape == (7,):
