@@ -1,7 +1,10 @@
-"""GantryIK: exact solutions, filters checked independently, ranking, batch = single, bad input."""
+"""GantryIK: exact solutions, filters checked independently, ranking, batch = single, bad input.
+
+Every test runs with both backends (`compiled` where numba imports, and `numpy`)."""
 
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import numpy as np
@@ -16,10 +19,17 @@ from rapid.kinematics import GantryIK, IKFilters, IKWeights, fk_tcp, ur_ik
 from rapid.kinematics.bench import sample_goal_poses
 
 SPEC = CellSpec.default()
-IK = GantryIK(SPEC)
 HOME = SPEC.q_home()
 GOALS = sample_goal_poses(SPEC, 300, np.random.default_rng(11))
 COVER_TOP = SPEC.battery.placement.position.z + SPEC.battery.size_m[2]
+
+
+BACKENDS = ["compiled", "numpy"] if importlib.util.find_spec("numba") else ["numpy"]
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def ik(request) -> GantryIK:
+    return GantryIK(SPEC, backend=request.param)
 
 
 def socket_down(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
@@ -28,18 +38,18 @@ def socket_down(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
 
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.integers(0, len(GOALS.T_world_tcp) - 1), st.floats(0.0, 2.1))
-def test_every_solution_reaches_the_goal_and_passes_the_filters(i, q0):
+def test_every_solution_reaches_the_goal_and_passes_the_filters(ik, i, q0):
     T = GOALS.T_world_tcp[i]
     q_cur = HOME.copy()
     q_cur[0] = q0
-    r = IK.solve(T, q_cur)
+    r = ik.solve(T, q_cur)
     assert len(r) > 0 or abs(q0 - GOALS.q_source[i, 0]) > 0.9
     if not r:
         return
     err = np.abs(fk_tcp(SPEC, r.q) - T).max()
     assert err < 1e-9, err
     # the filters and cost, recomputed from the full FK in world (independent geometry)
-    ev = IK.evaluate(r.q, q_cur)
+    ev = ik.evaluate(r.q, q_cur)
     assert ev["valid"].all()
     np.testing.assert_allclose(ev["cost"], r.cost, rtol=1e-9)
     np.testing.assert_allclose(ev["clearance_m"], r.clearance_m, rtol=1e-12)
@@ -49,9 +59,9 @@ def test_every_solution_reaches_the_goal_and_passes_the_filters(i, q0):
     assert np.all(np.abs(r.q[:, 0] - q0) <= 1.0 + 1e-12)
 
 
-def test_thousands_of_goal_poses_round_trip_to_1e9():
+def test_thousands_of_goal_poses_round_trip_to_1e9(ik):
     goals = sample_goal_poses(SPEC, 1000, np.random.default_rng(5), tilt_deg=30.0)
-    res = IK.solve_batch(goals.T_world_tcp, HOME)
+    res = ik.solve_batch(goals.T_world_tcp, HOME)
     assert res.found.mean() >= 0.999
     ok = np.isfinite(res.cost)
     T_rep = np.repeat(goals.T_world_tcp, res.n_valid, axis=0)
@@ -60,14 +70,14 @@ def test_thousands_of_goal_poses_round_trip_to_1e9():
     assert err < 1e-9, err
 
 
-def test_result_is_complete_against_the_scalar_solver():
+def test_result_is_complete_against_the_scalar_solver(ik):
     """Union over the candidates of the scalar closed form, filtered by `evaluate`, is exactly the
     set of returned solutions."""
     T = GOALS.T_world_tcp[7]
-    r = IK.solve(T, HOME)
+    r = ik.solve(T, HOME)
     expected = []
     T_tool0 = T @ np.linalg.inv(SPEC.T_tool0_tcp())
-    for q0 in IK.gantry_candidates(HOME[0]):
+    for q0 in ik.gantry_candidates(HOME[0]):
         T_wb = SPEC.T_world_gantry(q0) @ SPEC.T_gantry_urbase()
         for sol in ur_ik(np.linalg.inv(T_wb) @ T_tool0):
             # nearest representative within limits, as documented
@@ -76,7 +86,7 @@ def test_result_is_complete_against_the_scalar_solver():
             rep = np.where(rep > SPEC.q_upper[1:], rep - 2 * math.pi, rep)
             rep = np.where(rep < SPEC.q_lower[1:], rep + 2 * math.pi, rep)
             q = np.array([q0, *rep])
-            if IK.is_valid(q):
+            if ik.is_valid(q):
                 expected.append(q)
     expected = np.array(expected)
     assert len(expected) == len(r) > 0
@@ -84,30 +94,34 @@ def test_result_is_complete_against_the_scalar_solver():
     assert np.all(d.min(axis=1) < 1e-9) and np.all(d.min(axis=0) < 1e-9)
 
 
-def test_cost_is_the_weighted_sum_of_its_terms_and_weights_change_the_ranking():
+def test_cost_is_the_weighted_sum_of_its_terms_and_weights_change_the_ranking(ik):
     T = GOALS.T_world_tcp[3]
-    r = IK.solve(T, HOME)
+    r = ik.solve(T, HOME)
     np.testing.assert_allclose(r.cost, r.joint_distance + r.proximity + r.area_penalty)
     np.testing.assert_allclose(r.proximity, 1 / r.clearance_m)
     np.testing.assert_allclose(r.area_penalty, 1 / r.triangle_area_m2)
     dq = r.q - HOME
     w = np.array([0.1, 1, 1, 1, 1, 1, 1])
     np.testing.assert_allclose(r.joint_distance, np.sqrt((w * dq * dq).sum(1)))
-    near = GantryIK(SPEC, weights=IKWeights(proximity=0.0, area=0.0)).solve(T, HOME)
+    near = GantryIK(SPEC, weights=IKWeights(proximity=0.0, area=0.0), backend=ik.backend).solve(
+        T, HOME
+    )
     assert near.best is not None
     assert near.joint_distance[0] == pytest.approx(r.joint_distance.min())
-    roomy = GantryIK(SPEC, weights=IKWeights(joint=0.0, proximity=0.0)).solve(T, HOME)
+    roomy = GantryIK(SPEC, weights=IKWeights(joint=0.0, proximity=0.0), backend=ik.backend).solve(
+        T, HOME
+    )
     assert roomy.triangle_area_m2[0] == pytest.approx(r.triangle_area_m2.max())
 
 
-def test_current_configuration_is_found_at_zero_joint_distance():
-    r = IK.solve(fk_tcp(SPEC, HOME), HOME)
+def test_current_configuration_is_found_at_zero_joint_distance(ik):
+    r = ik.solve(fk_tcp(SPEC, HOME), HOME)
     assert r.joint_distance.min() == pytest.approx(0.0, abs=1e-9)
     np.testing.assert_allclose(r.q[np.argmin(r.joint_distance)], HOME, atol=1e-9)
 
 
-def test_home_passes_the_filters_and_points_the_socket_down_over_the_pack():
-    assert IK.is_valid(HOME)
+def test_home_passes_the_filters_and_points_the_socket_down_over_the_pack(ik):
+    assert ik.is_valid(HOME)
     T = fk_tcp(SPEC, HOME)
     assert T[2, 2] == pytest.approx(-1.0, abs=1e-6)
     c = SPEC.battery.placement.position
@@ -115,7 +129,7 @@ def test_home_passes_the_filters_and_points_the_socket_down_over_the_pack():
     assert 0.0 < T[2, 3] - COVER_TOP <= 0.2
 
 
-def test_task_poses_over_the_whole_cover_are_reachable():
+def test_task_poses_over_the_whole_cover_are_reachable(ik):
     """Fasteners on the cover and approach poses 1..15 cm above, socket down, any turn about the
     socket axis, from home: the paper's filters leave solutions everywhere on the cover."""
     L, W, _ = SPEC.battery.size_m
@@ -129,7 +143,7 @@ def test_task_poses_over_the_whole_cover_are_reachable():
         for h in (0.0, 0.01, 0.15)
         for yaw in (0.0, 1.5, -2.5)
     ]
-    res = IK.solve_batch(np.array(Ts), HOME)
+    res = ik.solve_batch(np.array(Ts), HOME)
     assert res.found.all(), np.array(Ts)[~res.found][:, :3, 3]
 
 
@@ -142,34 +156,34 @@ def test_task_poses_over_the_whole_cover_are_reachable():
         translation(1.05, 0.0, 2.4),  # above the plate, socket up: wrist above the plate
     ],
 )
-def test_unreachable_gives_empty_not_an_exception(T):
-    r = IK.solve(T, HOME)
+def test_unreachable_gives_empty_not_an_exception(ik, T):
+    r = ik.solve(T, HOME)
     assert len(r) == 0 and not r and r.best is None
     assert r.candidates == 168
-    b = IK.solve_batch(T[None], HOME)
+    b = ik.solve_batch(T[None], HOME)
     assert not b.found[0] and np.isnan(b.best[0]).all()
 
 
-def test_singular_pose_gives_empty():
+def test_singular_pose_gives_empty(ik):
     """A pose that is shoulder-singular from the only gantry candidate: no solution at all."""
-    ik = GantryIK(SPEC, gantry_offsets_m=(0.0,))
+    one = GantryIK(SPEC, gantry_offsets_m=(0.0,), backend=ik.backend)
     a2, a3, d5 = SPEC.arm.dh[1].a, SPEC.arm.dh[2].a, SPEC.arm.dh[4].d
     t2 = 1.2
     t3 = math.acos(-(a2 * math.cos(t2) - 0.05) / a3) - t2
     t4 = math.asin(-0.05 / d5) - t2 - t3
     q = np.array([1.0, 0.1, t2, t3, t4, 0.8, 0.0])
-    r = ik.solve(fk_tcp(SPEC, q), q)
+    r = one.solve(fk_tcp(SPEC, q), q)
     assert len(r) == 0
 
 
-def test_batch_equals_single_including_clamped_candidates():
+def test_batch_equals_single_including_clamped_candidates(ik):
     idx = range(0, 300, 13)
     T = GOALS.T_world_tcp[list(idx)]
     q_cur = np.tile(HOME, (len(T), 1))
     q_cur[:, 0] = np.linspace(0.0, 2.1, len(T))  # ends of travel: clamped, de-duplicated
-    b = IK.solve_batch(T, q_cur, chunk=5)
+    b = ik.solve_batch(T, q_cur, chunk=5)
     for j in range(len(T)):
-        r = IK.solve(T[j], q_cur[j])
+        r = ik.solve(T[j], q_cur[j])
         rb = b.result(j)
         assert len(rb) == len(r)
         np.testing.assert_allclose(rb.q, r.q, atol=1e-12)
@@ -182,10 +196,14 @@ def test_batch_equals_single_including_clamped_candidates():
     assert b.candidates[len(T) // 2] == 168
 
 
-def test_stricter_filters_give_subsets():
+def test_stricter_filters_give_subsets(ik):
     T = GOALS.T_world_tcp[20]
-    base = IK.solve(T, HOME)
-    strict = GantryIK(SPEC, filters=IKFilters(min_clearance_m=0.72, min_triangle_area_m2=0.12))
+    base = ik.solve(T, HOME)
+    strict = GantryIK(
+        SPEC,
+        filters=IKFilters(min_clearance_m=0.72, min_triangle_area_m2=0.12),
+        backend=ik.backend,
+    )
     s = strict.solve(T, HOME)
     assert len(s) < len(base)
     assert np.all(s.clearance_m >= 0.72) and np.all(s.triangle_area_m2 >= 0.12)
@@ -193,17 +211,17 @@ def test_stricter_filters_give_subsets():
     assert np.all(d.min(axis=1) < 1e-12)
 
 
-def test_vertical_clearance_judges_the_pose_as_a_whole():
-    ik = GantryIK(SPEC, filters=IKFilters(clearance="vertical"))
+def test_vertical_clearance_judges_the_pose_as_a_whole(ik):
+    vert = GantryIK(SPEC, filters=IKFilters(clearance="vertical"), backend=ik.backend)
     plate_z = SPEC.gantry.origin.position.z
     reach = SPEC.tool.reach_m
     # socket down: the wrist centre is reach above the TCP; 0.65 m below the plate is the limit
     z_ok = plate_z - 0.65 - reach - 0.01
-    r = ik.solve(socket_down(1.05, 0.1, z_ok), HOME)
+    r = vert.solve(socket_down(1.05, 0.1, z_ok), HOME)
     assert len(r) and np.allclose(r.clearance_m, r.clearance_m[0])
-    assert len(ik.solve(socket_down(1.05, 0.1, z_ok + 0.03), HOME)) == 0
+    assert len(vert.solve(socket_down(1.05, 0.1, z_ok + 0.03), HOME)) == 0
     # the Euclidean default still finds gantry positions that keep the wrist 0.65 m away
-    assert len(IK.solve(socket_down(1.05, 0.1, z_ok + 0.03), HOME)) > 0
+    assert len(ik.solve(socket_down(1.05, 0.1, z_ok + 0.03), HOME)) > 0
 
 
 @pytest.mark.parametrize(
@@ -216,24 +234,24 @@ def test_vertical_clearance_judges_the_pose_as_a_whole():
         (np.vstack([np.eye(4)[:3], [0.0, 0.0, 1.0, 1.0]]), "not a rigid transform"),
     ],
 )
-def test_malformed_poses_are_refused(T, message):
+def test_malformed_poses_are_refused(ik, T, message):
     with pytest.raises(KinematicsError, match=message):
-        IK.solve(T, HOME)
+        ik.solve(T, HOME)
     if T.shape == (4, 4):
         batch = np.stack([fk_tcp(SPEC, HOME), T])
         with pytest.raises(KinematicsError, match=r"T_world_tcp\[1\]"):
-            IK.solve_batch(batch, HOME)
+            ik.solve_batch(batch, HOME)
 
 
 @pytest.mark.parametrize("q", [np.zeros(6), np.full(7, np.nan), np.zeros((2, 7))])
-def test_malformed_current_configuration_is_refused(q):
+def test_malformed_current_configuration_is_refused(ik, q):
     with pytest.raises(KinematicsError, match="q_current"):
-        IK.solve(fk_tcp(SPEC, HOME), q)
+        ik.solve(fk_tcp(SPEC, HOME), q)
 
 
-def test_gantry_candidates_are_the_21_offsets_clamped_to_travel():
-    np.testing.assert_allclose(IK.gantry_candidates(1.05), 1.05 + np.arange(-10, 11) * 0.1)
-    c = IK.gantry_candidates(1.7)
+def test_gantry_candidates_are_the_21_offsets_clamped_to_travel(ik):
+    np.testing.assert_allclose(ik.gantry_candidates(1.05), 1.05 + np.arange(-10, 11) * 0.1)
+    c = ik.gantry_candidates(1.7)
     assert c[0] == pytest.approx(0.7) and c[-1] == 2.1 and len(c) == 15
     assert np.all(np.diff(c) > 0)
 
