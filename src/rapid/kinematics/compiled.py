@@ -101,13 +101,13 @@ def pack_params(
     return P
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _wrap(x: float) -> float:
     """Angle in [-pi, pi], the same expression as `ur_ik._wrap_np`."""
     return x - _TAU * np.rint(x * _INV_TAU)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _manipulability(c1, s1, c2, s2, s3, c23, s23, c234, s234, c5, s5, P):
     """`jacobian.ur_gantry_manipulability` for one configuration, from the sines and cosines of
     t1, t2, t3, t2 + t3, t2 + t3 + t4 and t5 (same expression order after them)."""
@@ -133,7 +133,7 @@ def _manipulability(c1, s1, c2, s2, s3, c23, s23, c234, s234, c5, s5, P):
     return math.sqrt(delta * delta + n1 * n1 + n2 * n2 + n3 * n3 + n4 * n4 + n5 * n5 + n6 * n6)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _candidate(R, p0, p1, p2, g, qc, P, k0, q_out, v_out, idx_out, n):
     """All 8 families of one gantry candidate `g` [m] (flange at `p` in the base frame): the valid
     ones are appended at row `n` of the outputs with flat index `k0 + family`; returns the new n.
@@ -339,7 +339,7 @@ def _candidate(R, p0, p1, p2, g, qc, P, k0, q_out, v_out, idx_out, n):
     return n
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _rep(t, ref, lo, hi):
     """The representative `t + 2 pi k` nearest `ref`, moved into [lo, hi] where one step can."""
     r = t + _TAU * np.rint((ref - t) * _INV_TAU)
@@ -350,12 +350,12 @@ def _rep(t, ref, lo, hi):
     return r
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _within(r, lo, hi):
     return r >= lo and r <= hi
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _pose_ok(T):
     """`gantry._check_pose` for one pose (same arithmetic): finite and rigid within 1e-6."""
     a, b, c, x = T[0, 0], T[0, 1], T[0, 2], T[0, 3]
@@ -363,7 +363,7 @@ def _pose_ok(T):
     g, h, i, z = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
     l0, l1, l2, l3 = T[3, 0], T[3, 1], T[3, 2], T[3, 3]
     s_last = 0.0 + l0 + l1 + l2 + l3
-    if not math.isfinite(a + b + c + x + d + e + f + y + g + h + i + z + s_last):
+    if not math.isfinite(a + b + c + d + e + f + g + h + i + x + y + z + s_last):
         return False
     err = max(
         abs(a * a + d * d + g * g - 1.0),
@@ -378,7 +378,7 @@ def _pose_ok(T):
     return not err > _ORTHO_TOL
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _base_tool0(T, P, R_b, p_b):
     """`R_base_tool0` into `R_b` and the flange position at q0 = 0 (base frame) into `p_b`."""
     # p_w_tool0 = p_wt + R_wt @ p_tcp_tool0 - p_wb0; p_b = R_bw @ that
@@ -405,7 +405,7 @@ def _base_tool0(T, P, R_b, p_b):
             )
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _enumerate(R_b, p_b, g, skip, qc, P, q_buf, v_buf, idx_buf):
     """All valid (candidate, family) pairs of one pose into the buffers; returns their number."""
     ax, ay, az = P[_AXIS], P[_AXIS + 1], P[_AXIS + 2]
@@ -431,7 +431,7 @@ def _enumerate(R_b, p_b, g, skip, qc, P, q_buf, v_buf, idx_buf):
     return n
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _stable_order(v_buf, n, order):
     """`np.argsort(v_buf[:n, cost], kind="stable")` into `order[:n]`, by counting ranks.
 
@@ -456,7 +456,7 @@ def _stable_order(v_buf, n, order):
     return order[:n]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def solve_one(T, qc, offsets, P):
     """`GantryIK.solve` for one pose `T` `(4, 4)` from `qc` `(7,)`.
 
@@ -510,7 +510,7 @@ def solve_one(T, qc, offsets, P):
     return 0, q, vals, fam, g
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def solve_many(R_b, p_b, qc, offsets, P):
     """`GantryIK.solve_batch` for N poses given as `R_base_tool0` `(N, 3, 3)` and flange positions
     at q0 = 0 `(N, 3)`, from `qc` `(N, 7)`: arrays padded to K = 8 G per pose as `IKBatchResult`.
@@ -559,7 +559,7 @@ def solve_many(R_b, p_b, qc, offsets, P):
     return q, vals, fam, n_valid, cand, g_out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def ur_solve_one(T, C):
     """`URAnalyticIK._solve_flat` for one flange pose `T` `(4, 4)` (base frame): the scalar path's
     formulas in the same order. `C` = (d1, a2, a3, d4, d5, d6, c3_off, k_c3, tol).

@@ -32,6 +32,20 @@ Random arm seeds: the research solver also combined each gantry candidate with 8
 complete solution set (the 8 families, each exactly), so a seed can only select among solutions the
 enumeration already has; the 2 pi representatives are chosen optimally in step 2. Seeds would only
 repeat work, so there are none: the candidates are 21 gantry positions x 8 families (<= 168).
+
+Backends (`GantryIK(..., backend=)`, the one in use is `GantryIK.backend`): the numpy path
+vectorises the candidates and families as arrays; for one pose that is about a hundred small
+array operations whose call overhead, not their arithmetic, sets the time (a few hundred us, more
+than an iterative C++ solver spends on one seed). The compiled path (`rapid.kinematics.compiled`,
+numba, the default when numba imports) runs the same enumeration as scalar loops in one native
+call, skips the angles of families the geometric filters already reject, and is an order of
+magnitude faster, which is what lets planners call the IK in their inner loops. Both compute the
+same formulas (the closed form's `atan2` of the same arguments; the compiled path takes sines and
+cosines from those arguments instead of calling `sin`/`cos` on the angles), so they return the same
+families in the same order with every field equal to rounding (~1e-13; checked over thousands of
+poses by the tests). The compiled kernels compile on their first call (seconds) and are cached on
+disk, so later processes load them in milliseconds. `solve_batch` has a compiled loop over poses
+too; `evaluate` is numpy in both, being the independent check.
 """
 
 from __future__ import annotations
@@ -278,9 +292,9 @@ class GantryIK:
         weights: cost weights (default: the paper's).
         filters: validity filters (default: the paper's, clearance from the spec).
         gantry_offsets_m: candidate offsets from the current gantry position [m].
-        backend: "compiled" (numba kernels, `rapid.kinematics.compiled`), "numpy", or "auto" (compiled
-            when numba imports, else numpy). Both give the same solutions (see the module
-            docstring); the one in use is `self.backend`. `evaluate` is numpy in both.
+        backend: "compiled" (numba kernels, `rapid.kinematics.compiled`; `KinematicsError` when
+            numba is missing), "numpy", or "auto" (compiled when numba imports, else numpy). Both
+            give the same solutions (see the module docstring); the one in use is `self.backend`.
     """
 
     def __init__(
