@@ -7,8 +7,12 @@ gives the configurations that pass the filters, one is drawn at random, and the 
 every goal is the TCP pose of a valid configuration (rejection sampling until one exists), while
 the solvers under test start from `CellSpec.q_home()` and know nothing of it.
 
-Methods (rows): `kdl_1_seed` and `kdl_50_seeds` (`KdlNrJlSolver`, success = converged and passes
-the same filters), `analytical` (`GantryIK.solve`, one call per pose, timed per pose),
+Methods (rows): `kdl_1_seed` and `kdl_50_seeds` (KDL's NR_JL: the Orocos C++ library when `PyKDL`
+imports, else our Python re-implementation, see `kdl_baseline`; success = converged and passes the
+same filters, which are checked outside the clock), with the C++ library also `kdl_python_1_seed`
+(the re-implementation on the same goals, and how often it agrees with the library),
+`analytical` (`GantryIK.solve`, one call per pose, timed per pose; `analytical_numpy` the same with
+the numpy backend when the compiled one is in use),
 `analytical_batch` (`GantryIK.solve_batch` over `batch_poses` poses: throughput), and with peers
 `eaik_6dof`, `ur_analytic_ik_6dof`, `analytical_6dof` (bare 6-DoF solve of each goal's
 `T_base_tool0` at its own gantry position, calls interleaved per pose so load noise hits all
@@ -30,7 +34,7 @@ from rapid.cell.spec import CellSpec
 from rapid.errors import ConfigError
 from rapid.kinematics.fk import fk_tcp
 from rapid.kinematics.gantry import GantryIK
-from rapid.kinematics.kdl_baseline import KdlNrJlSolver
+from rapid.kinematics.kdl_baseline import KdlNrJlSolver, OrocosKdlSolver, make_kdl_solver
 from rapid.kinematics.ur_ik import URAnalyticIK
 
 __all__ = [
@@ -166,6 +170,7 @@ def run_ik_bench(
     kdl_poses: int | None = None,
     kdl_seeds: int = 50,
     kdl_best: bool = True,
+    kdl_backend: str = "auto",
     batch_poses: int = 10_000,
     peers: bool = False,
     tilt_deg: float = DEFAULT_TILT_DEG,
@@ -177,6 +182,7 @@ def run_ik_bench(
     `kdl_poses` (default: all) limits the KDL rows to the first poses (they cost seconds each).
     `kdl_best` adds `kdl_<seeds>_seeds_best`: every seed solved and the lowest-cost valid answer
     kept (the same question the analytical solver answers), beside the first-success restarts.
+    `kdl_backend` is `auto` (Orocos KDL when installed), `orocos` or `python`.
     """
     kdl_poses = poses if kdl_poses is None else min(kdl_poses, poses)
     if kdl_poses < 0 or batch_poses < 0:
@@ -191,40 +197,21 @@ def run_ik_bench(
     )
     q_home = spec.q_home()
     ik = GantryIK(spec)
+    kdl_name = None
     rows: list[dict] = []
     checks: dict = {}
     T_all = goals.T_world_tcp
 
     with _progress(progress) as bar:
-        # --- analytical, one call per pose
-        ik.solve(T_all[0], q_home)  # warm-up
-        times, ok, cands, mu, cost, err = [], [], [], [], [], 0.0
-        task = bar.add_task("analytical", total=poses)
-        for i in range(poses):
-            t = time.perf_counter()
-            r = ik.solve(T_all[i], q_home)
-            times.append(time.perf_counter() - t)
-            ok.append(len(r) > 0)
-            cands.append(r.candidates)
-            if len(r):
-                mu.append(float(r.manipulability[0]))
-                cost.append(float(r.cost[0]))
-                err = max(err, float(np.abs(fk_tcp(spec, r.best) - T_all[i]).max()))
-            bar.advance(task)
-        bar.remove_task(task)
-        rows.append(
-            {
-                "method": "analytical",
-                "poses": poses,
-                "success_rate": float(np.mean(ok)),
-                **_stats(times),
-                "candidates_mean": float(np.mean(cands)),
-                "manipulability_median": float(np.median(mu)) if mu else None,
-                "cost_median": float(np.median(cost)) if cost else None,
-            }
-        )
-        checks["analytical_max_fk_error"] = err
-        say(f"analytical: {rows[-1]['success_rate']:.2%} in {sum(times):.2f} s")
+        # --- analytical, one call per pose (the numpy backend too when the compiled one runs)
+        backends = [ik.backend] + (["numpy"] if ik.backend != "numpy" else [])
+        for backend in backends:
+            name = "analytical" if backend == ik.backend else f"analytical_{backend}"
+            solver = ik if backend == ik.backend else GantryIK(spec, backend=backend)
+            rows.append(_analytical_row(name, solver, T_all, q_home, bar, checks))
+            say(
+                f"{name} ({backend}): {rows[-1]['success_rate']:.2%} in {rows[-1]['total_s']:.2f} s"
+            )
 
         # --- analytical, batched throughput
         if batch_poses:
@@ -253,26 +240,37 @@ def run_ik_bench(
 
         # --- KDL-equivalent baselines
         if kdl_poses:
-            kdl = KdlNrJlSolver(spec)
-            kdl_rng = np.random.default_rng([seed, 1])
+            kdl = make_kdl_solver(spec, kdl_backend)
+            kdl_name = "orocos" if isinstance(kdl, OrocosKdlSolver) else "python"
+            say(f"KDL baseline: {kdl_name} ({type(kdl).__name__})")
 
             def score(q: np.ndarray) -> float | None:  # the analytical solver's filters and cost
                 ev = ik.evaluate(q, q_home)
                 return float(ev["cost"]) if bool(ev["valid"]) else None
 
-            methods = [("kdl_1_seed", 1, False), (f"kdl_{kdl_seeds}_seeds", kdl_seeds, False)]
+            methods = [
+                ("kdl_1_seed", kdl, 1, False),
+                (f"kdl_{kdl_seeds}_seeds", kdl, kdl_seeds, False),
+            ]
             if kdl_best:
-                methods.append((f"kdl_{kdl_seeds}_seeds_best", kdl_seeds, True))
-            for method, n_seeds, best_of in methods:
+                methods.append((f"kdl_{kdl_seeds}_seeds_best", kdl, kdl_seeds, True))
+            if kdl_name == "orocos":
+                methods.append(("kdl_python_1_seed", KdlNrJlSolver(spec), 1, False))
+            final_q: dict[str, list] = {}
+            for method, solver, n_seeds, best_of in methods:
+                # every method draws the same seed sequence
+                kdl_rng = np.random.default_rng([seed, 1])
                 times, ok, conv, att, cost, mu = [], [], [], [], [], []
+                final_q[method] = []
                 task = bar.add_task(method, total=kdl_poses)
                 for i in range(kdl_poses):
                     if best_of:
-                        res = kdl.solve_best(T_all[i], q_home, n_seeds, kdl_rng, score)
+                        res = solver.solve_best(T_all[i], q_home, n_seeds, kdl_rng, score)
                     else:
-                        res = kdl.solve_restarts(
+                        res = solver.solve_restarts(
                             T_all[i], q_home, seeds=n_seeds, rng=kdl_rng, accept=ik.is_valid
                         )
+                    final_q[method].append((res.converged, res.q))
                     times.append(res.time_s)
                     ok.append(res.success)
                     conv.append(res.converged)
@@ -286,6 +284,7 @@ def run_ik_bench(
                 rows.append(
                     {
                         "method": method,
+                        "backend": "python" if isinstance(solver, KdlNrJlSolver) else "orocos",
                         "poses": kdl_poses,
                         "success_rate": float(np.mean(ok)),
                         **_stats(times),
@@ -296,6 +295,10 @@ def run_ik_bench(
                     }
                 )
                 say(f"{method}: {rows[-1]['success_rate']:.2%} in {sum(times):.1f} s")
+            if "kdl_python_1_seed" in final_q:
+                checks["kdl_python_vs_orocos"] = _kdl_agreement(
+                    final_q["kdl_1_seed"], final_q["kdl_python_1_seed"]
+                )
 
         # --- bare 6-DoF cores against the peers
         if peers:
@@ -303,6 +306,10 @@ def run_ik_bench(
 
     by = {r["method"]: r for r in rows}
     kdl_many = f"kdl_{kdl_seeds}_seeds"
+    if "analytical" in by and "analytical_numpy" in by:
+        checks["compiled_vs_numpy_median"] = (
+            by["analytical_numpy"]["median_s"] / by["analytical"]["median_s"]
+        )
     if kdl_many in by and "analytical" in by:
         checks["speedup_vs_kdl_many_mean"] = by[kdl_many]["mean_s"] / by["analytical"]["mean_s"]
         checks["speedup_vs_kdl_many_median"] = (
@@ -324,6 +331,8 @@ def run_ik_bench(
             "kdl_poses": kdl_poses,
             "kdl_seeds": kdl_seeds,
             "kdl_best": kdl_best,
+            "kdl_backend": kdl_name if kdl_poses else None,
+            "analytical_backend": ik.backend,
             "batch_poses": batch_poses,
             "tilt_deg": tilt_deg,
             "height_max_m": DEFAULT_HEIGHT_MAX_M,
@@ -332,6 +341,54 @@ def run_ik_bench(
         },
         "rows": rows,
         "checks": checks,
+    }
+
+
+def _analytical_row(
+    name: str, ik: GantryIK, T_all: np.ndarray, q_home: np.ndarray, bar, checks: dict
+) -> dict:
+    """`GantryIK.solve` once per pose from `q_home`, each call timed on its own."""
+    spec = ik.spec
+    poses = len(T_all)
+    ik.solve(T_all[0], q_home)  # warm-up (and the compiled backend's first-call compile)
+    times, ok, cands, mu, cost, err = [], [], [], [], [], 0.0
+    task = bar.add_task(name, total=poses)
+    for i in range(poses):
+        t = time.perf_counter()
+        r = ik.solve(T_all[i], q_home)
+        times.append(time.perf_counter() - t)
+        ok.append(len(r) > 0)
+        cands.append(r.candidates)
+        if len(r):
+            mu.append(float(r.manipulability[0]))
+            cost.append(float(r.cost[0]))
+            err = max(err, float(np.abs(fk_tcp(spec, r.best) - T_all[i]).max()))
+        bar.advance(task)
+    bar.remove_task(task)
+    checks[f"{name}_max_fk_error"] = err
+    return {
+        "method": name,
+        "backend": ik.backend,
+        "poses": poses,
+        "success_rate": float(np.mean(ok)),
+        **_stats(times),
+        "total_s": float(np.sum(times)),
+        "candidates_mean": float(np.mean(cands)),
+        "manipulability_median": float(np.median(mu)) if mu else None,
+        "cost_median": float(np.median(cost)) if cost else None,
+    }
+
+
+def _kdl_agreement(lib: list, ours: list, tol: float = 1e-5) -> dict:
+    """How often the Python re-implementation matches the C++ library from the same seed."""
+    both = [
+        np.abs(a[1] - b[1]).max() < tol for a, b in zip(lib, ours, strict=True) if a[0] and b[0]
+    ]
+    return {
+        "poses": len(lib),
+        "converged_orocos": sum(a[0] for a in lib),
+        "converged_python": sum(b[0] for b in ours),
+        "same_q_rate_when_both_converged": float(np.mean(both)) if both else None,
     }
 
 

@@ -40,6 +40,13 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         help="skip the best-of-all-seeds KDL row (every seed solved, lowest cost kept)",
     )
     p.add_argument(
+        "--kdl-backend",
+        choices=("auto", "orocos", "python"),
+        default="auto",
+        help="the KDL baseline: orocos (the C++ library, PyKDL), python (our re-implementation) "
+        "or auto (orocos when installed; default)",
+    )
+    p.add_argument(
         "--batch-poses",
         type=int,
         default=10_000,
@@ -96,6 +103,7 @@ def _bench_ik(args: argparse.Namespace) -> int:
         kdl_poses=args.kdl_poses,
         kdl_seeds=args.kdl_seeds,
         kdl_best=args.kdl_best,
+        kdl_backend=args.kdl_backend,
         batch_poses=args.batch_poses,
         peers=args.peers,
         tilt_deg=args.tilt_deg,
@@ -104,7 +112,7 @@ def _bench_ik(args: argparse.Namespace) -> int:
     )
     out["config"]["cpus"] = cpus
     table = Table(title=f"IK, {args.poses} goal poses, seed {args.seed}")
-    cols = ("method", "poses", "cand.", "success", "mean", "median", "p95", "poses/s", "cost",
+    cols = ("method", "backend", "poses", "cand.", "success", "mean", "median", "p95", "poses/s", "cost",
             "manip.", "paper")  # fmt: skip
     for col in cols:
         table.add_column(col, justify="right" if col not in ("method", "paper") else "left")
@@ -113,6 +121,7 @@ def _bench_ik(args: argparse.Namespace) -> int:
         ptxt = f"{paper['success_pct']}%, {paper['mean_s']} s mean" if paper else ""
         table.add_row(
             r["method"],
+            r.get("backend", ""),
             str(r["poses"]),
             f"{r['candidates_mean']:.1f}" if "candidates_mean" in r else "",
             f"{r['success_rate']:.2%}",
@@ -131,9 +140,22 @@ def _bench_ik(args: argparse.Namespace) -> int:
         "manip.: its median Yoshikawa manipulability"
     )
     console.print(f"analytical: max |FK(best) - goal| = {c['analytical_max_fk_error']:.2e}")
+    if "compiled_vs_numpy_median" in c:
+        console.print(
+            f"analytical: compiled backend {c['compiled_vs_numpy_median']:.1f}x faster than numpy "
+            "(median, same run)"
+        )
+    if "kdl_python_vs_orocos" in c:
+        a = c["kdl_python_vs_orocos"]
+        same = a["same_q_rate_when_both_converged"]
+        console.print(
+            f"KDL re-implementation vs Orocos KDL from the same seed: converged "
+            f"{a['converged_python']} vs {a['converged_orocos']} of {a['poses']}"
+            + (f", same q (1e-5) on {same:.1%} of those both solved" if same is not None else "")
+        )
     if "speedup_vs_kdl_many_mean" in c:
         console.print(
-            f"analytical vs kdl_{args.kdl_seeds}_seeds (same run): "
+            f"analytical vs kdl_{args.kdl_seeds}_seeds ({out['config']['kdl_backend']}, same run): "
             f"{c['speedup_vs_kdl_many_mean']:.0f}x faster (mean), "
             f"{c['speedup_vs_kdl_many_median']:.0f}x (median)"
         )

@@ -11,6 +11,7 @@ from rapid.cell.spec import CellSpec
 from rapid.cli import main
 from rapid.kinematics import GantryIK, fk_tcp
 from rapid.kinematics.bench import run_ik_bench, sample_goal_poses
+from rapid.kinematics.kdl_baseline import orocos_kdl_available
 
 SPEC = CellSpec.default()
 
@@ -36,6 +37,8 @@ def test_reduced_benchmark_meets_the_success_bound():
     out = run_ik_bench(SPEC, poses=100, seed=0, kdl_poses=4, kdl_seeds=5, batch_poses=300,
                        peers=True)  # fmt: skip
     rows = {r["method"]: r for r in out["rows"]}
+    compiled = GantryIK(SPEC).backend != "numpy"
+    orocos = orocos_kdl_available()
     assert set(rows) == {
         "analytical",
         "analytical_batch",
@@ -45,7 +48,17 @@ def test_reduced_benchmark_meets_the_success_bound():
         "eaik_6dof",
         "ur_analytic_ik_6dof",
         "analytical_6dof",
-    }
+    } | ({"analytical_numpy"} if compiled else set()) | ({"kdl_python_1_seed"} if orocos else set())
+    assert rows["kdl_5_seeds"]["backend"] == ("orocos" if orocos else "python")
+    if orocos:  # the re-implementation from the same seeds, beside the library
+        agree = out["checks"]["kdl_python_vs_orocos"]
+        assert agree["poses"] == 4
+        assert abs(agree["converged_python"] - agree["converged_orocos"]) <= 1
+    if compiled:  # both backends find the same configurations
+        assert rows["analytical_numpy"]["cost_median"] == pytest.approx(
+            rows["analytical"]["cost_median"], rel=1e-9
+        )
+        assert out["checks"]["analytical_numpy_max_fk_error"] < 1e-9
     ana = rows["analytical"]
     assert ana["success_rate"] >= 0.999
     assert ana["candidates_mean"] == pytest.approx(168, abs=20)
@@ -70,10 +83,10 @@ def test_reduced_benchmark_meets_the_success_bound():
 def test_cli_writes_the_json_contract(tmp_path, capsys):
     path = tmp_path / "ik.json"
     rc = main(["bench", "ik", "--poses", "20", "--seed", "3", "--kdl-poses", "2", "--kdl-seeds",
-               "3", "--batch-poses", "40", "--json", str(path)])  # fmt: skip
+               "3", "--kdl-backend", "python", "--batch-poses", "40", "--json", str(path)])  # fmt: skip
     assert rc == 0
     data = json.loads(path.read_text())
-    methods = [r["method"] for r in data["rows"]]
+    methods = [r["method"] for r in data["rows"] if r["method"] != "analytical_numpy"]
     assert methods == [
         "analytical",
         "analytical_batch",
@@ -81,6 +94,8 @@ def test_cli_writes_the_json_contract(tmp_path, capsys):
         "kdl_3_seeds",
         "kdl_3_seeds_best",
     ]
+    assert data["config"]["kdl_backend"] == "python"
+    assert {r["backend"] for r in data["rows"] if r["method"].startswith("kdl")} == {"python"}
     for r in data["rows"]:
         for key in ("method", "success_rate", "mean_s", "median_s", "p95_s"):
             assert key in r
@@ -100,6 +115,13 @@ def test_cli_writes_the_json_contract(tmp_path, capsys):
 def test_cli_bad_arguments(args, message, capsys):
     assert main(["bench", "ik", *args]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_cli_unknown_kdl_backend(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "ik", "--kdl-backend", "trac-ik"])
+    assert exc.value.code == 2
+    assert "--kdl-backend" in capsys.readouterr().err
 
 
 def test_kdl_best_of_seeds_keeps_the_lowest_cost_valid_solution():
