@@ -317,7 +317,11 @@ class GantryIK:
             if self.filters.min_clearance_m is not None
             else spec.safety.min_wrist_plate_clearance_m
         )
-        self.core = URAnalyticIK(spec.arm, singular_tol=self.filters.singular_tol)
+        self.core = URAnalyticIK(
+            spec.arm,
+            singular_tol=self.filters.singular_tol,
+            backend="numpy" if backend == "numpy" else "auto",  # numpy: no numba import
+        )
         self.q_lower, self.q_upper = spec.q_lower, spec.q_upper
         self._travel = (float(self.q_lower[0]), float(self.q_upper[0]))
         self._off_range = (float(self.gantry_offsets_m[0]), float(self.gantry_offsets_m[-1]))

@@ -19,9 +19,12 @@ stretched or folded); a measure below `singular_tol` removes the family. Unreach
 solution. Angles come back in [-pi, pi]; every joint's other representatives (`+/- 2 pi`) are the
 caller's choice (see `nearest_representatives`).
 
-Two paths with identical results: `URAnalyticIK.solve` is a scalar pure-Python (`math`) path for a
-single pose (numpy call overhead would dominate at that size), `URAnalyticIK.solve_batch` vectorises
-over any number of poses with numpy. Frames: `T_base_tool0` is the flange (DH frame 6) in the UR's DH
+Paths with identical results: `URAnalyticIK.solve` is a scalar path for a single pose (numpy call
+overhead would dominate at that size), either compiled (`rapid.kinematics.compiled.ur_solve_one`,
+numba: the same formulas in the same order, one native call, a few us) or pure Python (`math`);
+`backend="auto"` takes the compiled one when numba imports, `"numpy"` the pure-Python one (the
+package's non-compiled path, as in `GantryIK`). `URAnalyticIK.solve_batch` vectorises over any
+number of poses with numpy in both. Frames: `T_base_tool0` is the flange (DH frame 6) in the UR's DH
 base frame; lengths in m, angles in rad.
 """
 
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -66,9 +70,17 @@ class URAnalyticIK:
         arm: the arm; its DH table must have the UR structure (alpha = pi/2, 0, 0, pi/2, -pi/2, 0;
             a1 = a4 = a5 = a6 = 0; d2 = d3 = 0), else `KinematicsError`.
         singular_tol: families whose singularity measure is below this are dropped.
+        backend: the scalar `solve`'s: "compiled" (numba; `KinematicsError` when it is missing),
+            "numpy" (pure Python) or "auto" (compiled when numba imports); `self.backend` says
+            which. Both return the same solutions.
     """
 
-    def __init__(self, arm: ArmSpec | None = None, singular_tol: float = DEFAULT_SINGULAR_TOL):
+    def __init__(
+        self,
+        arm: ArmSpec | None = None,
+        singular_tol: float = DEFAULT_SINGULAR_TOL,
+        backend: Literal["auto", "compiled", "numpy"] = "auto",
+    ):
         arm = arm if arm is not None else ArmSpec()
         dh = arm.dh
         for i, (row, alpha) in enumerate(zip(dh, _UR_ALPHA, strict=True)):
@@ -99,6 +111,40 @@ class URAnalyticIK:
             *(self.d1, self.a2, self.a3, self.d4, self.d5, self.d6),
             *(self._c3_off, self._k_c3, self.singular_tol),
         )
+        self._kernel = None
+        self.backend: Literal["compiled", "numpy"] = self._select_backend(backend)
+
+    def _select_backend(self, backend: str) -> Literal["compiled", "numpy"]:
+        if backend not in ("auto", "compiled", "numpy"):
+            raise KinematicsError(f"backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
+        if backend == "numpy":
+            return "numpy"
+        try:
+            from rapid.kinematics import compiled
+        except ImportError as exc:
+            if backend == "compiled":
+                raise KinematicsError(
+                    f"backend='compiled' needs numba ({exc}); install it "
+                    "(`pip install numba`) or use backend='numpy'"
+                ) from None
+            return "numpy"
+        self._kernel = compiled.ur_solve_one
+        self._kernel_consts = np.array(self._consts, dtype=float)
+        return "compiled"
+
+    def _solve_compiled(self, T_base_tool0) -> tuple[np.ndarray, np.ndarray] | None:
+        """`(q (n, 6), family (n,))` from the compiled kernel, or None for input it does not take
+        (not a numeric (4, 4)): the Python path then decides (and words the error)."""
+        try:
+            T = np.ascontiguousarray(T_base_tool0, dtype=float)
+        except (TypeError, ValueError):
+            return None
+        if T.shape != (4, 4):
+            return None
+        status, q, fam = self._kernel(T, self._kernel_consts)
+        if status:
+            raise KinematicsError("T_base_tool0 contains NaN or inf")
+        return q, fam
 
     # ---- scalar path ---------------------------------------------------------------------------
     def solve(self, T_base_tool0: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
@@ -107,6 +153,10 @@ class URAnalyticIK:
         `T_base_tool0` is a 4x4 (numpy array or nested sequence). An unreachable or singular pose
         gives shape `(0, 6)`. Malformed input raises `KinematicsError`.
         """
+        if self._kernel is not None:
+            out = self._solve_compiled(T_base_tool0)
+            if out is not None:
+                return out[0]
         flat = self._solve_flat(T_base_tool0, None)
         return np.fromiter(flat, float, len(flat)).reshape(-1, 6)
 
@@ -114,6 +164,11 @@ class URAnalyticIK:
         self, T_base_tool0: np.ndarray | Sequence[Sequence[float]]
     ) -> list[tuple[int, tuple[float, ...]]]:
         """As `solve`, but `(family, (t1, ..., t6))` pairs; family as in the module docstring."""
+        if self._kernel is not None:
+            out = self._solve_compiled(T_base_tool0)
+            if out is not None:
+                q, f = out
+                return [(k, tuple(row)) for k, row in zip(f.tolist(), q.tolist(), strict=True)]
         fam: list[int] = []
         flat = self._solve_flat(T_base_tool0, fam)
         return [(f, tuple(flat[6 * i : 6 * i + 6])) for i, f in enumerate(fam)]

@@ -1,5 +1,6 @@
-"""The compiled (numba) backend of GantryIK gives the numpy backend's solutions: same families in
-the same order, every field to rounding, over thousands of poses, filters, weights and gantry ends."""
+"""The compiled (numba) backends give the non-compiled paths' solutions: `GantryIK` the same
+families in the same order with every field to rounding, over thousands of poses, filters, weights
+and gantry ends; `URAnalyticIK.solve` the pure-Python scalar path's solutions."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ from rapid.errors import KinematicsError  # noqa: E402
 from rapid.geometry import quat_to_matrix, rot_x, translation  # noqa: E402
 from rapid.kinematics import GantryIK, IKFilters, IKWeights, fk_tcp  # noqa: E402
 from rapid.kinematics.bench import sample_goal_poses  # noqa: E402
+from rapid.kinematics.fk import arm_link_transforms  # noqa: E402
+from rapid.kinematics.ur_ik import URAnalyticIK  # noqa: E402
 
 SPEC = CellSpec.default()
 HOME = SPEC.q_home()
@@ -263,3 +266,55 @@ def test_backend_selection(monkeypatch):
     assert GantryIK(SPEC).backend == "numpy"
     with pytest.raises(KinematicsError, match="numba"):
         GantryIK(SPEC, backend="compiled")
+    assert URAnalyticIK(SPEC.arm).backend == "numpy"
+    with pytest.raises(KinematicsError, match="numba"):
+        URAnalyticIK(SPEC.arm, backend="compiled")
+
+
+# ---- the bare 6-DoF closed form ------------------------------------------------------------------
+def fk6(q: np.ndarray) -> np.ndarray:
+    return arm_link_transforms(SPEC, np.asarray(q, dtype=float))[-1]
+
+
+def test_ur_solve_compiled_equals_the_python_path():
+    comp = URAnalyticIK(SPEC.arm, backend="compiled")
+    py = URAnalyticIK(SPEC.arm, backend="numpy")
+    assert (comp.backend, py.backend) == ("compiled", "numpy")
+    rng = np.random.default_rng(17)
+    q = rng.uniform(-math.pi, math.pi, (3000, 6))
+    q[::7, 4] = 0.0  # wrist singular
+    q[::11, 2] = 0.0  # elbow stretched
+    T = fk6(q)
+    n = 0
+    for i in range(len(T)):
+        a, b = comp.solve(T[i]), py.solve(T[i])
+        assert a.shape == b.shape and a.dtype == b.dtype
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        n += len(a)
+    assert n > 15_000
+    for i in range(0, len(T), 50):
+        la, lb = comp.solve_list(T[i]), py.solve_list(T[i])
+        assert [f for f, _ in la] == [f for f, _ in lb]
+        for (_, sa), (_, sb) in zip(la, lb, strict=True):
+            assert isinstance(sa, tuple) and len(sa) == 6
+            np.testing.assert_allclose(sa, sb, rtol=0, atol=1e-12)
+
+
+def test_ur_solve_compiled_round_trips_and_handles_hostile_input():
+    comp = URAnalyticIK(SPEC.arm, backend="compiled")
+    py = URAnalyticIK(SPEC.arm, backend="numpy")
+    T = fk6(np.array([0.3, -1.2, 1.4, -0.7, 1.1, 0.4]))
+    sols = comp.solve(T)
+    assert len(sols) == 8 and np.abs(fk6(sols) - T).max() < 1e-9
+    np.testing.assert_array_equal(comp.solve(T.tolist()), sols)  # nested lists
+    np.testing.assert_array_equal(comp.solve(T[:3]), py.solve(T[:3]))  # (3, 4): Python path
+    far = np.eye(4)
+    far[:3, 3] = (2.0, 0.0, 0.3)
+    assert comp.solve(far).shape == (0, 6)
+    for bad in (np.full((4, 4), np.nan), np.eye(3), [[1, 2], [3, 4]], "pose", None):
+        with pytest.raises(KinematicsError):
+            comp.solve(bad)
+    with pytest.raises(KinematicsError, match="NaN or inf"):
+        comp.solve(np.diag([1.0, 1.0, np.inf, 1.0]))
+    with pytest.raises(KinematicsError, match="backend"):
+        URAnalyticIK(SPEC.arm, backend="fast")  # type: ignore[arg-type]
