@@ -437,12 +437,10 @@ def _stable_order(v_buf, n, order):
 
     rank(i) = #{j: c_j < c_i} + #{j < i: c_j == c_i} is the stable sort's position of i; for the
     ~100 costs of a pose this branch-free count is faster than a merge sort, whose comparisons are
-    unpredictable. Costs are finite (d_ee and A are bounded below by the filters); a NaN would
-    break the count, so then the library's merge sort is used.
+    unpredictable. It needs costs without NaN, which holds: every term is finite or +inf (weights
+    finite and >= 0, d_ee and A bounded below by positive filter floors, angles finite), and +inf
+    ties keep the index order as in the stable sort.
     """
-    for i in range(n):
-        if v_buf[i, _V_COST] != v_buf[i, _V_COST]:
-            return np.argsort(v_buf[:n, _V_COST], kind="mergesort")
     key = np.empty(n)
     for i in range(n):
         key[i] = v_buf[i, _V_COST]
