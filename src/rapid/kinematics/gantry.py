@@ -342,7 +342,7 @@ class GantryIK:
         self._up_b = tuple(float(v) for v in T_bg[:3, 2])  # plate normal (gantry z), base frame
         arm = self.core
         self._manip_dh = (arm.d1, arm.a2, arm.a3, arm.d4, arm.d5)
-        self._kernels = None
+        self._solve_one = self._solve_many = None  # the compiled kernels, when in use
         self.backend: Literal["compiled", "numpy"] = self._select_backend(backend)
 
     # ---- public --------------------------------------------------------------------------------
@@ -363,7 +363,7 @@ class GantryIK:
             q_current: `(7,)` current configuration [m, rad]; the joint distance is measured from
                 it and the gantry candidates are centred on `q_current[0]`.
         """
-        if self._kernels is not None:
+        if self._solve_one is not None:
             return self._solve_compiled(T_world_tcp, q_current)
         return self._solve_numpy(T_world_tcp, q_current)
 
@@ -415,7 +415,7 @@ class GantryIK:
         qc = self._check_q(q_current, n)
         if chunk < 1:
             raise KinematicsError(f"chunk must be >= 1, got {chunk}")
-        if self._kernels is not None:
+        if self._solve_many is not None:
             return self._batch_compiled(T, qc)
         parts = [self._batch(T[s : s + chunk], qc[s : s + chunk]) for s in range(0, n, chunk)]
         if len(parts) == 1:
@@ -559,7 +559,6 @@ class GantryIK:
                     "(`pip install numba`) or use backend='numpy'"
                 ) from None
             return "numpy"
-        self._kernels = compiled
         W = self.weights
         self._params = compiled.pack_params(
             dh=(self.core.d1, self.core.a2, self.core.a3, self.core.d4, self.core.d5, self.core.d6),
@@ -584,13 +583,18 @@ class GantryIK:
             travel=self._travel,
             off_range=self._off_range,
         )
-        self._solve_one = compiled.solve_one
+        self._solve_one, self._solve_many = compiled.solve_one, compiled.solve_many
         return "compiled"
 
     def _solve_compiled(self, T_world_tcp: np.ndarray, q_current: np.ndarray) -> IKResult:
         """`solve` in one kernel call; input errors raise the numpy path's messages."""
         T = np.ascontiguousarray(T_world_tcp, dtype=float)
         qc = np.ascontiguousarray(q_current, dtype=float)
+        # numba types read-only arrays apart: a copy keeps the one compiled specialisation
+        if not T.flags.writeable:
+            T = T.copy()
+        if not qc.flags.writeable:
+            qc = qc.copy()
         if T.shape != (4, 4):
             _check_pose(T, "T_world_tcp", batch=False)  # raises
         if qc.shape != (7,):
@@ -617,11 +621,11 @@ class GantryIK:
         return r
 
     def _batch_compiled(self, T: np.ndarray, qc: np.ndarray) -> IKBatchResult:
-        R_b, p_b = self._base_tool0(T)
-        q, v, fam, n_valid, cand, g = self._kernels.solve_many(
+        R_b, p_b = self._base_tool0(T)  # fresh arrays; qc may be a read-only broadcast view
+        q, v, fam, n_valid, cand, g = self._solve_many(
             np.ascontiguousarray(R_b),
             np.ascontiguousarray(p_b),
-            np.ascontiguousarray(qc),
+            np.array(qc, dtype=float, order="C"),
             self.gantry_offsets_m,
             self._params,
         )

@@ -141,6 +141,8 @@ class URAnalyticIK:
             return None
         if T.shape != (4, 4):
             return None
+        if not T.flags.writeable:  # numba types read-only arrays apart: keep one specialisation
+            T = T.copy()
         status, q, fam = self._kernel(T, self._kernel_consts)
         if status:
             raise KinematicsError("T_base_tool0 contains NaN or inf")

@@ -5,6 +5,7 @@ and gantry ends; `URAnalyticIK.solve` the pure-Python scalar path's solutions.""
 from __future__ import annotations
 
 import math
+import pickle
 import sys
 
 import numpy as np
@@ -318,3 +319,26 @@ def test_ur_solve_compiled_round_trips_and_handles_hostile_input():
         comp.solve(np.diag([1.0, 1.0, np.inf, 1.0]))
     with pytest.raises(KinematicsError, match="backend"):
         URAnalyticIK(SPEC.arm, backend="fast")  # type: ignore[arg-type]
+
+
+def test_read_only_inputs_reuse_the_compiled_kernels_and_solvers_pickle():
+    from rapid.kinematics import compiled
+
+    comp, ref = pair("default")
+    goals = sample_goal_poses(SPEC, 3, np.random.default_rng(2))
+    comp.solve(goals.T_world_tcp[0], HOME)
+    comp.solve_batch(goals.T_world_tcp, HOME)
+    URAnalyticIK(SPEC.arm).solve(np.eye(4))
+    before = {f: len(f.signatures) for f in (compiled.solve_one, compiled.solve_many)}
+    before[compiled.ur_solve_one] = len(compiled.ur_solve_one.signatures)
+    T = goals.T_world_tcp.copy()
+    q = HOME.copy()
+    T.flags.writeable = q.flags.writeable = False
+    assert_same(comp.solve(T[1], q), ref.solve(T[1], q))
+    np.testing.assert_array_equal(comp.solve_batch(T, q).n_valid, ref.solve_batch(T, q).n_valid)
+    URAnalyticIK(SPEC.arm).solve(T[1])
+    after = {f: len(f.signatures) for f in before}
+    assert after == before  # no second specialisation compiled for read-only arrays
+    clone = pickle.loads(pickle.dumps(comp))
+    assert clone.backend == "compiled"
+    assert_same(clone.solve(T[2], q), ref.solve(T[2], q))
