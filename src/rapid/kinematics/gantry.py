@@ -407,8 +407,10 @@ class GantryIK:
     ) -> IKBatchResult:
         """`solve` for N poses at once: `T_world_tcp` `(N, 4, 4)`, `q_current` `(7,)` or `(N, 7)`.
 
-        Vectorised over poses, candidates and families together (no Python loop over poses or
-        candidates); poses go through in chunks of `chunk` so the temporaries stay in cache.
+        numpy backend: vectorised over poses, candidates and families together (no Python loop
+        over poses or candidates); poses go through in chunks of `chunk` so the temporaries stay
+        in cache. Compiled backend: one kernel call loops over the poses (`chunk` is only
+        validated). Both give the same arrays (padding included).
         """
         T = _check_pose(T_world_tcp, "T_world_tcp", batch=True)
         n = T.shape[0]
