@@ -1,18 +1,25 @@
-"""Compiled (numba) kernels of the 7-DoF IK: `GantryIK.solve` / `solve_batch` as one native call.
+"""Compiled (numba) kernels of the IK: `GantryIK.solve` / `solve_batch` and the scalar
+`URAnalyticIK.solve`, each as one native call.
 
 The numpy path of `GantryIK` is about a hundred small array operations per pose; at 21 candidates x
 8 families each costs more in call overhead than in arithmetic, so one pose took longer than an
 iterative C++ solver's single seed. These kernels do the same computation as scalar loops in one
 call: the gantry candidates (clamped and de-duplicated exactly as `GantryIK.gantry_candidates`),
-`URAnalyticIK.solve_components`' closed form for the 8 families (same formulas, same `atan2`
-branches, same family indices, same singular-family dropping), the nearest `2 pi` representatives,
-the filters, the cost, a stable sort by cost and `ur_gantry_manipulability`. Every formula is written
-in the same order of operations as the numpy path, so the two agree to rounding (~1e-15) and give the
-same solution sets in the same order; `tests/unit/kinematics/test_kin_compiled.py` checks that.
+`URAnalyticIK.solve_components`' closed form for the 8 families (the same `atan2` of the same
+arguments, same family indices, same singular-family dropping), the nearest `2 pi`
+representatives, the filters, the cost, a stable sort by cost and `ur_gantry_manipulability`. Two
+things differ in how, not in what: sines and cosines of the angles come from the `atan2` arguments
+(`cos atan2(y, x) = x / |(x, y)|`) instead of `sin`/`cos` calls, and the angles of a family are
+only computed once its geometry passed the filters (which need sines and cosines only). So the two
+backends agree to rounding (~1e-13 on the largest fields) and return the same solution sets in the
+same order; `tests/unit/kinematics/test_kin_compiled.py` checks that. `ur_solve_one` is the scalar
+`URAnalyticIK._solve_flat`, formula for formula (identical results).
 
 Constants come from the `GantryIK` instance (`pack_params`: one float64 vector read by index), never
-from here. The kernels compile lazily on their first call (`cache=True`: later processes load the
-machine code from `__pycache__`), so importing `rapid.kinematics` does not import numba.
+from here. The kernels compile lazily on their first call (a few seconds; `cache=True`: later
+processes load the machine code from `__pycache__` in milliseconds), and only `GantryIK` /
+`URAnalyticIK` import this module, so importing `rapid.kinematics` does not import numba. Float
+semantics are numpy's (`error_model="numpy"`: IEEE results, no Python zero-division checks).
 
 Status codes returned by `solve_one`: 0 ok, 1 the pose is not a finite rigid transform, 2
 `q_current` is not finite; the caller raises the error (with the numpy path's message).
