@@ -32,7 +32,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["pack_params", "solve_one", "solve_many", "ur_solve_one", "N_PARAMS"]
+__all__ = ["pack_params", "solve_one", "solve_many", "ur_solve_one", "atan2", "N_PARAMS"]
 
 _TAU = 2.0 * math.pi
 _INV_TAU = 1.0 / _TAU
@@ -108,6 +108,61 @@ def pack_params(
     return P
 
 
+# atan2 for the enumeration: fdlibm's atan polynomial (|u| <= 7/16, < 1 ulp) after a reduction
+# by octant done with selects instead of branches. glibc's atan2 is correctly rounded but ~20 ns
+# with unpredictable branches, and the enumeration calls it ~440 times per pose; this one takes
+# ~13 ns and is within 1.3 ulp of it (tests/unit/kinematics/test_kin_compiled.py), as close as
+# numpy's own vectorised arctan2 is. The coefficients are those of fdlibm's s_atan.c:
+#   Copyright (C) 1993 by Sun Microsystems, Inc. All rights reserved.
+#   Developed at SunSoft, a Sun Microsystems, Inc. business.
+#   Permission to use, copy, modify, and distribute this software is freely granted,
+#   provided that this notice is preserved.
+_AT0, _AT1, _AT2, _AT3 = (
+    3.33333333333329318027e-01,
+    -1.99999999998764832476e-01,
+    1.42857142725034663711e-01,
+    -1.11111104054623557880e-01,
+)
+_AT4, _AT5, _AT6, _AT7 = (
+    9.09088713343650656196e-02,
+    -7.69187620504482999495e-02,
+    6.66107313738753120669e-02,
+    -5.83357013379057348645e-02,
+)
+_AT8, _AT9, _AT10 = (
+    4.97687799461593236017e-02,
+    -3.65315727442169155270e-02,
+    1.62858201153657823623e-02,
+)
+_PIO4_HI, _PIO4_LO = 7.85398163397448278999e-01, 3.06161699786838301793e-17
+_PIO2_HI, _PIO2_LO = 1.57079632679489655800e00, 6.12323399573676603587e-17
+_PI_HI, _PI_LO = 3.14159265358979311600e00, 1.22464679914735317720e-16
+_TAN_PI_8 = 0.41421356237309503
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def atan2(y, x):
+    """`math.atan2(y, x)` within 1.3 ulp for finite arguments (signed zeros as the standard)."""
+    ax = abs(x)
+    ay = abs(y)
+    swap = ay > ax
+    num = ax if swap else ay
+    den = ay if swap else ax
+    t = num / den if den > 0.0 else 0.0  # in [0, 1]
+    big = t > _TAN_PI_8
+    u = (t - 1.0) / (t + 1.0) if big else t  # atan t = pi/4 + atan u, |u| <= tan(pi/8)
+    z = u * u
+    w = z * z
+    s1 = z * (_AT0 + w * (_AT2 + w * (_AT4 + w * (_AT6 + w * (_AT8 + w * _AT10)))))
+    s2 = w * (_AT1 + w * (_AT3 + w * (_AT5 + w * (_AT7 + w * _AT9))))
+    p = u * (s1 + s2)
+    r = (_PIO4_HI - ((p - _PIO4_LO) - u)) if big else (u - p)
+    r = ((_PIO2_HI - r) + _PIO2_LO) if swap else r
+    left = x < 0.0 or (x == 0.0 and math.copysign(1.0, x) < 0.0)
+    r = ((_PI_HI - r) + _PI_LO) if left else r
+    return math.copysign(r, y)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _wrap(x: float) -> float:
     """Angle in [-pi, pi], the same expression as `ur_ik._wrap_np`."""
@@ -145,8 +200,8 @@ def _candidate(R, p0, p1, p2, g, qc, P, k0, q_out, v_out, idx_out, n):
     """All 8 families of one gantry candidate `g` [m] (flange at `p` in the base frame): the valid
     ones are appended at row `n` of the outputs with flat index `k0 + family`; returns the new n.
 
-    The angles follow `URAnalyticIK.solve_components` (the same `atan2` of the same arguments) and
-    the filters and cost `GantryIK._enumerate`. Sines and cosines of the angles are not recomputed
+    The angles follow `URAnalyticIK.solve_components` (the same `atan2` of the same arguments, by
+    the `atan2` above) and the filters and cost `GantryIK._enumerate`. Sines and cosines of the angles are not recomputed
     with `sin`/`cos` as the numpy path does, but taken from the `atan2` arguments they came from
     (`cos atan2(y, x) = x / |(x, y)|`; sums by the addition formulas): equal to rounding, and the
     kernel spends its time on ~20 `atan2` per candidate instead of ~60 transcendental calls.
@@ -184,7 +239,7 @@ def _candidate(R, p0, p1, p2, g, qc, P, k0, q_out, v_out, idx_out, n):
     prox = wp / d_ee
     dq0 = g - qc[0]
     dj0 = P[_W] * dq0 * dq0
-    at_wxy = math.atan2(wy, wx)  # the wrist centre's azimuth, shared by both shoulder roots
+    at_wxy = atan2(wy, wx)  # the wrist centre's azimuth, shared by both shoulder roots
     inv_rr = 1.0 / (wx * wx + wy * wy)
     y0 = wz - d1
     c3_off, k_c3 = P[_C3OFF], P[_KC3]
@@ -265,15 +320,15 @@ def _candidate(R, p0, p1, p2, g, qc, P, k0, q_out, v_out, idx_out, n):
                 if below and not (ex * ux_ + ey * uy_ + ez * uz_ < 0.0):
                     continue
                 if not shoulder_angles:
-                    t1w = _wrap(at_wxy + math.atan2(d4, r1x))
-                    t5 = math.atan2(s5, c5)
-                    t6 = math.atan2(-uy, ux)
-                    t234 = math.atan2(sy, sx)
+                    t1w = _wrap(at_wxy + atan2(d4, r1x))
+                    t5 = atan2(s5, c5)
+                    t6 = atan2(-uy, ux)
+                    t234 = atan2(sy, sx)
                     shoulder_angles = True
                 if not angles:
-                    phi = math.atan2(Y, X)
-                    beta = math.atan2(by, bx)
-                    t3 = math.atan2(s3, c3)
+                    phi = atan2(Y, X)
+                    beta = atan2(by, bx)
+                    t3 = atan2(s3, c3)
                     angles = True
                 if ke == 0:
                     t2 = phi - beta * 1.0

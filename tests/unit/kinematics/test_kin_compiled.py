@@ -342,3 +342,23 @@ def test_read_only_inputs_reuse_the_compiled_kernels_and_solvers_pickle():
     clone = pickle.loads(pickle.dumps(comp))
     assert clone.backend == "compiled"
     assert_same(clone.solve(T[2], q), ref.solve(T[2], q))
+
+
+def test_compiled_atan2_is_within_two_ulp_of_the_library():
+    from rapid.kinematics.compiled import atan2
+
+    rng = np.random.default_rng(4)
+    y = rng.normal(size=20_000) * 10.0 ** rng.integers(-8, 8, 20_000)
+    x = rng.normal(size=20_000) * 10.0 ** rng.integers(-8, 8, 20_000)
+    x[:2000] = y[:2000] * rng.choice([-1.0, 1.0], 2000)  # diagonals: the octant edges
+    ours = np.array([atan2(a, b) for a, b in zip(y.tolist(), x.tolist(), strict=True)])
+    ref = np.arctan2(y, x)
+    assert np.all(np.abs(ours - ref) <= 2 * np.spacing(np.abs(ref)))
+    edges = [(0.0, 0.0), (-0.0, 0.0), (0.0, -0.0), (-0.0, -0.0), (1.0, 0.0), (-1.0, 0.0),
+             (0.0, 1.0), (0.0, -1.0), (-0.0, -1.0), (1.0, 1.0), (-1.0, -1.0), (1e-300, 1.0),
+             (1.0, 1e-300), (3.0, -3.0), (-2.0, 5.0)]  # fmt: skip
+    for a, b in edges:
+        r = atan2(a, b)
+        assert r == math.atan2(a, b) and math.copysign(1.0, r) == math.copysign(
+            1.0, math.atan2(a, b)
+        )
