@@ -59,7 +59,12 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.errors import KinematicsError
 from rapid.kinematics.jacobian import ur_gantry_manipulability
-from rapid.kinematics.ur_ik import DEFAULT_SINGULAR_TOL, N_FAMILIES, URAnalyticIK
+from rapid.kinematics.ur_ik import (
+    DEFAULT_SINGULAR_TOL,
+    N_FAMILIES,
+    URAnalyticIK,
+    compiled_kernels,
+)
 
 __all__ = [
     "GantryIK",
@@ -317,10 +322,11 @@ class GantryIK:
             if self.filters.min_clearance_m is not None
             else spec.safety.min_wrist_plate_clearance_m
         )
+        compiled = compiled_kernels(backend)  # None: the numpy backend (numba not imported)
         self.core = URAnalyticIK(
             spec.arm,
             singular_tol=self.filters.singular_tol,
-            backend="numpy" if backend == "numpy" else "auto",  # numpy: no numba import
+            backend="numpy" if compiled is None else "compiled",
         )
         self.q_lower, self.q_upper = spec.q_lower, spec.q_upper
         self._travel = (float(self.q_lower[0]), float(self.q_upper[0]))
@@ -343,7 +349,7 @@ class GantryIK:
         arm = self.core
         self._manip_dh = (arm.d1, arm.a2, arm.a3, arm.d4, arm.d5)
         self._solve_one = self._solve_many = None  # the compiled kernels, when in use
-        self.backend: Literal["compiled", "numpy"] = self._select_backend(backend)
+        self.backend: Literal["compiled", "numpy"] = self._use_compiled(compiled)
 
     # ---- public --------------------------------------------------------------------------------
     def gantry_candidates(self, q0_current: float) -> np.ndarray:
@@ -547,19 +553,9 @@ class GantryIK:
         return bool(self.evaluate(np.asarray(q, dtype=float).reshape(7))["valid"])
 
     # ---- internals -----------------------------------------------------------------------------
-    def _select_backend(self, backend: str) -> Literal["compiled", "numpy"]:
-        if backend not in ("auto", "compiled", "numpy"):
-            raise KinematicsError(f"backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
-        if backend == "numpy":
-            return "numpy"
-        try:
-            from rapid.kinematics import compiled
-        except ImportError as exc:
-            if backend == "compiled":
-                raise KinematicsError(
-                    f"backend='compiled' needs numba ({exc}); install it "
-                    "(`pip install numba`) or use backend='numpy'"
-                ) from None
+    def _use_compiled(self, compiled) -> Literal["compiled", "numpy"]:
+        """Pack the kernels' parameters when `compiled` (the module) is given."""
+        if compiled is None:
             return "numpy"
         W = self.weights
         self._params = compiled.pack_params(

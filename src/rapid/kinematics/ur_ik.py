@@ -31,6 +31,7 @@ base frame; lengths in m, angles in rad.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import Literal
 
@@ -115,18 +116,8 @@ class URAnalyticIK:
         self.backend: Literal["compiled", "numpy"] = self._select_backend(backend)
 
     def _select_backend(self, backend: str) -> Literal["compiled", "numpy"]:
-        if backend not in ("auto", "compiled", "numpy"):
-            raise KinematicsError(f"backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
-        if backend == "numpy":
-            return "numpy"
-        try:
-            from rapid.kinematics import compiled
-        except ImportError as exc:
-            if backend == "compiled":
-                raise KinematicsError(
-                    f"backend='compiled' needs numba ({exc}); install it "
-                    "(`pip install numba`) or use backend='numpy'"
-                ) from None
+        compiled = compiled_kernels(backend)
+        if compiled is None:
             return "numpy"
         self._kernel = compiled.ur_solve_one
         self._kernel_consts = np.array(self._consts, dtype=float)
@@ -355,6 +346,35 @@ class URAnalyticIK:
 
 _SIGN = np.array([1.0, -1.0])
 _WRIST_SHIFT = np.array([0.0, math.pi])
+
+
+def compiled_kernels(backend: str):
+    """The `rapid.kinematics.compiled` module for `backend` "compiled" or "auto", None for "numpy"
+    or for "auto" when it cannot load; `KinematicsError` for "compiled" without it or a bad name.
+
+    Shared by `URAnalyticIK` and `GantryIK`. "auto" falls back on any load failure (numba missing:
+    silently; numba present but failing, e.g. no writable cache location: with a warning).
+    """
+    if backend not in ("auto", "compiled", "numpy"):
+        raise KinematicsError(f"backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
+    if backend == "numpy":
+        return None
+    try:
+        from rapid.kinematics import compiled
+    except Exception as exc:
+        if backend == "compiled":
+            raise KinematicsError(
+                f"backend='compiled' needs numba ({type(exc).__name__}: {exc}); install it "
+                "(`pip install numba`) or use backend='numpy'"
+            ) from None
+        if not isinstance(exc, ImportError):
+            warnings.warn(
+                f"compiled IK kernels unavailable ({type(exc).__name__}: {exc}); using numpy",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        return None
+    return compiled
 
 
 _CACHE: list[URAnalyticIK] = []

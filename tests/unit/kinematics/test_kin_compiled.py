@@ -362,3 +362,24 @@ def test_compiled_atan2_is_within_two_ulp_of_the_library():
         assert r == math.atan2(a, b) and math.copysign(1.0, r) == math.copysign(
             1.0, math.atan2(a, b)
         )
+
+
+def test_auto_falls_back_with_a_warning_when_the_kernels_fail_to_load(monkeypatch):
+    """numba present but the module cannot load (e.g. no writable cache location)."""
+    import rapid.kinematics
+
+    class Broken:
+        def find_spec(self, name, path=None, target=None):
+            if name == "rapid.kinematics.compiled":
+                raise RuntimeError("cannot cache function: no locator available")
+            return None
+
+    monkeypatch.delitem(sys.modules, "rapid.kinematics.compiled")
+    monkeypatch.delattr(rapid.kinematics, "compiled", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [Broken(), *sys.meta_path])
+    with pytest.warns(RuntimeWarning, match="no locator"):
+        assert GantryIK(SPEC).backend == "numpy"
+    with pytest.raises(KinematicsError, match="RuntimeError"):
+        GantryIK(SPEC, backend="compiled")
+    with pytest.raises(KinematicsError, match="RuntimeError"):
+        URAnalyticIK(SPEC.arm, backend="compiled")
