@@ -201,10 +201,11 @@ def _candidate(R, p0, p1, p2, g, qc, P, k0, q_out, v_out, idx_out, n):
     ones are appended at row `n` of the outputs with flat index `k0 + family`; returns the new n.
 
     The angles follow `URAnalyticIK.solve_components` (the same `atan2` of the same arguments, by
-    the `atan2` above) and the filters and cost `GantryIK._enumerate`. Sines and cosines of the angles are not recomputed
-    with `sin`/`cos` as the numpy path does, but taken from the `atan2` arguments they came from
-    (`cos atan2(y, x) = x / |(x, y)|`; sums by the addition formulas): equal to rounding, and the
-    kernel spends its time on ~20 `atan2` per candidate instead of ~60 transcendental calls.
+    the `atan2` above) and the filters and cost `GantryIK._enumerate`. Sines and cosines of the
+    angles are not recomputed with `sin`/`cos` as the numpy path does, but taken from the `atan2`
+    arguments they came from (`cos atan2(y, x) = x / |(x, y)|`; sums by the addition formulas):
+    equal to rounding, and the kernel spends its time on ~20 `atan2` per candidate instead of ~60
+    transcendental calls.
     """
     d1, a2, a3, d4, d5, d6 = P[_D1], P[_A2], P[_A3], P[_D4], P[_D5], P[_D6]
     tol = P[_TOL]
