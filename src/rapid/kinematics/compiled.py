@@ -37,7 +37,6 @@ __all__ = ["pack_params", "solve_one", "solve_many", "ur_solve_one", "atan2", "N
 _TAU = 2.0 * math.pi
 _INV_TAU = 1.0 / _TAU
 _PI = math.pi
-_ORTHO_TOL = 1e-6
 
 # layout of the parameter vector (indices)
 _D1, _A2, _A3, _D4, _D5, _D6, _C3OFF, _KC3, _TOL = range(9)
@@ -54,7 +53,8 @@ _PWB0 = 55  # p_world_base at q0 = 0 (3)
 _RTT = 58  # R_tcp_tool0, row-major (9)
 _PTT = 67  # p_tcp_tool0 (3)
 _TRAVEL_LO, _TRAVEL_HI, _OFF_LO, _OFF_HI = 70, 71, 72, 73
-N_PARAMS = 74
+_ORTHO = 74  # rigidity tolerance of the pose check
+N_PARAMS = 75
 
 # columns of the per-solution value block
 _V_COST, _V_DJ, _V_PROX, _V_APEN, _V_CLR, _V_AREA, _V_MANIP = range(7)
@@ -84,6 +84,7 @@ def pack_params(
     p_tcp_tool0: np.ndarray,
     travel: tuple[float, float],
     off_range: tuple[float, float],
+    ortho_tol: float,
 ) -> np.ndarray:
     """The kernels' parameter vector `(N_PARAMS,)` from the solver's constants (`dh` = d1, a2,
     a3, d4, d5, d6 [m]; frames and units as in `GantryIK`)."""
@@ -105,6 +106,7 @@ def pack_params(
     P[_PTT : _PTT + 3] = p_tcp_tool0
     P[_TRAVEL_LO], P[_TRAVEL_HI] = travel
     P[_OFF_LO], P[_OFF_HI] = off_range
+    P[_ORTHO] = ortho_tol
     return P
 
 
@@ -419,8 +421,8 @@ def _within(r, lo, hi):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _pose_ok(T):
-    """`gantry._check_pose` for one pose (same arithmetic): finite and rigid within 1e-6."""
+def _pose_ok(T, tol):
+    """`gantry._check_pose` for one pose (same arithmetic): finite and rigid within `tol`."""
     a, b, c, x = T[0, 0], T[0, 1], T[0, 2], T[0, 3]
     d, e, f, y = T[1, 0], T[1, 1], T[1, 2], T[1, 3]
     g, h, i, z = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
@@ -438,7 +440,7 @@ def _pose_ok(T):
         abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1.0),
         abs(l0) + abs(l1) + abs(l2) + abs(l3 - 1.0),
     )
-    return not err > _ORTHO_TOL
+    return not err > tol
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -525,7 +527,7 @@ def solve_one(T, qc, offsets, P):
     cost (stable); `values` rows: cost, joint distance, 1/d_ee, 1/A, d_ee, A, manipulability.
     """
     G = offsets.shape[0]
-    if not _pose_ok(T):
+    if not _pose_ok(T, P[_ORTHO]):
         return 1, np.empty((0, 7)), np.empty((_N_VALS, 0)), np.empty(0, np.int64), np.empty(0)
     for k in range(7):
         if not math.isfinite(qc[k]):

@@ -580,6 +580,7 @@ class GantryIK:
             p_tcp_tool0=self._p_tcp_tool0,
             travel=self._travel,
             off_range=self._off_range,
+            ortho_tol=_ORTHO_TOL,
         )
         self._solve_one, self._solve_many = compiled.solve_one, compiled.solve_many
         return "compiled"
