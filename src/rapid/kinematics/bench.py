@@ -419,11 +419,16 @@ def _peer_rows(spec: CellSpec, goals: GoalSet, bar, checks: dict) -> list[dict]:
         "ur_analytic_ik_6dof": ur,
         "analytical_6dof": ours.solve,
     }
+    scalar = None
+    if ours.backend != "numpy":  # the pure-Python scalar path beside the compiled one
+        scalar = URAnalyticIK(spec.arm, backend="numpy")
+        calls["analytical_6dof_python"] = scalar.solve
     names = list(calls)
     per = {m: np.empty(n) for m in names}
     reps = 20
     agree = {"eaik_6dof": 0, "ur_analytic_ik_6dof": 0}
     solved = dict.fromkeys(names, 0)
+    agree_python = 0
     for m in names:  # warm-up
         calls[m](T_b[0])
     task = bar.add_task("6-DoF cores", total=n)
@@ -441,9 +446,14 @@ def _peer_rows(spec: CellSpec, goals: GoalSet, bar, checks: dict) -> list[dict]:
         sol = robot.IK(T)
         theirs = np.asarray(sol.Q)[~np.asarray(sol.is_LS, dtype=bool)]
         theirs_ur = np.asarray(ur(T)).reshape(-1, 6)
+        if scalar is not None:
+            mine_python = scalar.solve(T)
+            agree_python += _same_set(mine, mine_python, tol=1e-12)
+            solved["analytical_6dof_python"] += len(mine_python) > 0
         agree["eaik_6dof"] += _same_set(mine, theirs)
         agree["ur_analytic_ik_6dof"] += _same_set(mine, theirs_ur)
-        for m, s in zip(names, (theirs, theirs_ur, mine), strict=True):
+        cores = ("eaik_6dof", "ur_analytic_ik_6dof", "analytical_6dof")
+        for m, s in zip(cores, (theirs, theirs_ur, mine), strict=True):
             solved[m] += len(s) > 0
         bar.advance(task)
     bar.remove_task(task)
@@ -460,4 +470,6 @@ def _peer_rows(spec: CellSpec, goals: GoalSet, bar, checks: dict) -> list[dict]:
             row["same_solutions_rate"] = agree[m] / n
         rows.append(row)
     checks["peer_agreement"] = {m: agree[m] / n for m in agree}
+    if scalar is not None:
+        checks["core_compiled_vs_python_same_rate"] = agree_python / n
     return rows

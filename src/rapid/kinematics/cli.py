@@ -170,6 +170,11 @@ def _bench_ik(args: argparse.Namespace) -> int:
             f"6-DoF core / fastest peer (median, same run): {c['core_vs_fastest_peer_median']:.2f}"
             f"; same solution sets: "
             + ", ".join(f"{k} {v:.1%}" for k, v in c["peer_agreement"].items())
+            + (
+                f", our pure-Python path {c['core_compiled_vs_python_same_rate']:.1%}"
+                if "core_compiled_vs_python_same_rate" in c
+                else ""
+            )
         )
     console.print("paper figures: the research paper's IK table (the research cell, not ours)")
     if args.json:

@@ -48,7 +48,9 @@ def test_reduced_benchmark_meets_the_success_bound():
         "eaik_6dof",
         "ur_analytic_ik_6dof",
         "analytical_6dof",
-    } | ({"analytical_numpy"} if compiled else set()) | ({"kdl_python_1_seed"} if orocos else set())
+    } | ({"analytical_numpy", "analytical_6dof_python"} if compiled else set()) | (
+        {"kdl_python_1_seed"} if orocos else set()
+    )
     assert rows["kdl_5_seeds"]["backend"] == ("orocos" if orocos else "python")
     if orocos:  # the re-implementation from the same seeds, beside the library
         agree = out["checks"]["kdl_python_vs_orocos"]
@@ -78,6 +80,8 @@ def test_reduced_benchmark_meets_the_success_bound():
     # the peers return the same solution sets as our closed form on every goal
     assert out["checks"]["peer_agreement"] == {"eaik_6dof": 1.0, "ur_analytic_ik_6dof": 1.0}
     assert rows["analytical_6dof"]["success_rate"] == 1.0
+    if compiled:  # the compiled 6-DoF core returns the pure-Python path's solutions
+        assert out["checks"]["core_compiled_vs_python_same_rate"] == 1.0
 
 
 def test_cli_writes_the_json_contract(tmp_path, capsys):
