@@ -457,10 +457,14 @@ def _peer_rows(spec: CellSpec, goals: GoalSet, bar, checks: dict) -> list[dict]:
             solved[m] += len(s) > 0
         bar.advance(task)
     bar.remove_task(task)
+    ours_backend = "python" if ours.backend == "numpy" else ours.backend  # the scalar path
+    backend_of = {"eaik_6dof": "c++", "ur_analytic_ik_6dof": "c++", "analytical_6dof": ours_backend,
+                  "analytical_6dof_python": "python"}  # fmt: skip
     rows = []
     for m in names:
         row = {
             "method": m,
+            "backend": backend_of[m],
             "poses": n,
             "success_rate": solved[m] / n,
             **_stats(per[m]),

@@ -92,7 +92,7 @@ def _bench_ik(args: argparse.Namespace) -> int:
     if not 0.0 <= args.tilt_deg < 90.0:
         raise ConfigError(f"--tilt-deg must be in [0, 90), got {args.tilt_deg}")
     spec = load_cell_arg(args)
-    console = Console(stderr=False, width=None if sys.stdout.isatty() else 130)
+    console = Console(stderr=False, width=None if sys.stdout.isatty() else 150)
     err = Console(stderr=True)
     cpus = os.cpu_count()
     err.print(f"rapid bench ik: seed {args.seed}, {args.poses} poses, {cpus} CPUs")
@@ -115,7 +115,11 @@ def _bench_ik(args: argparse.Namespace) -> int:
     cols = ("method", "backend", "poses", "cand.", "success", "mean", "median", "p95", "poses/s", "cost",
             "manip.", "paper")  # fmt: skip
     for col in cols:
-        table.add_column(col, justify="right" if col not in ("method", "paper") else "left")
+        table.add_column(
+            col,
+            justify="right" if col not in ("method", "paper") else "left",
+            no_wrap=col != "paper",
+        )
     for r in out["rows"]:
         paper = PAPER_ROWS.get(r["method"].replace(f"kdl_{args.kdl_seeds}_", "kdl_50_"))
         ptxt = f"{paper['success_pct']}%, {paper['mean_s']} s mean" if paper else ""
