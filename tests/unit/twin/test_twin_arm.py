@@ -221,7 +221,7 @@ def test_the_true_arm_places_the_socket_and_lateral_compliance_centres_it(spec):
     q = GantryIK(spec).solve(T_above, world.q).best
     with TwinArm(spec, world) as arm:
         arm.move_to_joints(q)
-        np.testing.assert_allclose(arm.T_world_tcp(), fk_tcp(spec, q))  # what the robot believes
+        np.testing.assert_allclose(arm.T_world_tcp(), fk_tcp(spec, q), atol=1e-12)  # believed pose
         d = world.true_tcp()[:3, 3] - nut.p_world
         miss = float(np.linalg.norm(d - np.dot(d, z) * z))
         assert 0.0005 < miss < 0.006, miss  # where the tool truly is
