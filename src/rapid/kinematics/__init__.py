@@ -1,5 +1,6 @@
 """Kinematics of the 7-DoF chain q = [gantry_m, j1..j6]: FK, Jacobian, manipulability, closed-form
-UR IK, the gantry enumeration (`GantryIK`) and a KDL-style iterative baseline."""
+UR IK, the gantry enumeration (`GantryIK`) and the KDL iterative baseline (Orocos KDL or a Python
+re-implementation)."""
 
 from rapid.kinematics.fk import (
     arm_link_transforms,

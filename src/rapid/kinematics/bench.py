@@ -238,7 +238,7 @@ def run_ik_bench(
             )
             say(f"analytical_batch: {batch_poses / dt:,.0f} poses/s")
 
-        # --- KDL-equivalent baselines
+        # --- the KDL baselines
         if kdl_poses:
             kdl = make_kdl_solver(spec, kdl_backend)
             kdl_name = "orocos" if isinstance(kdl, OrocosKdlSolver) else "python"

@@ -13,7 +13,7 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
 
     p = bench_sub.add_parser(
         "ik",
-        help="IK success and time: KDL-style baseline vs the closed-form 7-DoF solver",
+        help="IK success and time: the KDL baseline vs the closed-form 7-DoF solver",
         description=(
             "Random goal poses over the battery cover, reachable by construction; all methods "
             "of the research's IK table in one process, plus batch throughput and (with --peers) "
