@@ -23,7 +23,10 @@ in-rush), the motor stops, the arm follows the seated socket sideways (force mod
 compliant: `comply_laterally`) so the flange is over the fastener's axis, the socket lifts off and
 the arm moves to the view pose of that seat (a fixed offset in the tool frame, `seat_to_view`),
 and the camera records where the head appears (`ServoReference.h_camera`: its position in the
-camera frame); then the socket returns to the same seat and the attempt goes on. From then on the
+camera frame); then the socket returns to the same seat and the attempt goes on. The reference is
+saved in the store (event `skill.servo.reference`, with the plan) and a later session on the same
+plan, such as a resumed run, starts with it instead of recording a new one (it holds while the
+camera mount and the tool stay as they were). From then on the
 servo drives the head to that image position; a converged view, moved back by the same tool-frame
 offset, is a seat of the socket, whatever the hand-eye transform and, to the extent the arm's
 error is the same at nearby configurations, whatever the arm's kinematic error. The approach then
@@ -54,6 +57,7 @@ from rapid.store.evidence import Evidence, PostCheck, SensorKind
 __all__ = [
     "RemovalSkills",
     "ServoReference",
+    "SERVO_REFERENCE_EVENT",
     "RetryPolicy",
     "ApproachParams",
     "task_pose",
@@ -116,6 +120,10 @@ class ServoReference:
     def s_star(self) -> np.ndarray:
         """The desired normalised image position (x*, y*)."""
         return self.h_camera[:2] / self.h_camera[2]
+
+
+SERVO_REFERENCE_EVENT = "skill.servo.reference"
+"""The store event that saves a `ServoReference` with its plan."""
 
 
 @dataclass(frozen=True)
@@ -223,8 +231,8 @@ class RemovalSkills:
         self._offsets: list[np.ndarray] = []
         self._adaptive = False
         self._servoing = False
-        self.servo_reference: ServoReference | None = None
-        """Recorded once per session on the first seated socket of a servo strategy."""
+        self.servo_reference: ServoReference | None = self._stored_servo_reference()
+        """Recorded once per plan on the first seated socket of a servo strategy (and saved)."""
         self.T_world_battery = self.spec.T_world_battery()
 
     # ---- many ---------------------------------------------------------------------------------
@@ -582,6 +590,41 @@ class RemovalSkills:
         T_seat_cam[:3, 3] = -T_tcp_cam[:3, 2] * self.servo_params.standoff_m
         return T_seat_cam @ invert(T_tcp_cam)
 
+    def _stored_servo_reference(self) -> ServoReference | None:
+        """The plan's latest saved reference, or None (none saved, or one that does not parse:
+        then a new one is recorded)."""
+        try:
+            plan_id = self.session._pid()
+        except RapidError:
+            return None
+        events = self.store.events(plan_id=plan_id, kind=SERVO_REFERENCE_EVENT)
+        if not events:
+            return None
+        d = events[-1].data
+        try:
+            h = np.asarray(d["h_camera"], dtype=float)
+            T = np.asarray(d["T_world_seat"], dtype=float)
+            ref = ServoReference(h, str(d["part_id"]), T, float(d.get("lateral_m", 0.0)))
+        except (KeyError, TypeError, ValueError):
+            return None
+        ok = h.shape == (3,) and T.shape == (4, 4) and np.isfinite(h).all() and h[2] > 0
+        return ref if ok and np.isfinite(T).all() else None
+
+    def _save_servo_reference(self, ref: ServoReference) -> None:
+        self.store.append_event(
+            SERVO_REFERENCE_EVENT,
+            {
+                "part_id": ref.part_id,
+                "h_camera": ref.h_camera.tolist(),
+                "T_world_seat": ref.T_world_seat.tolist(),
+                "lateral_m": ref.lateral_m,
+            },
+            plan_id=self.session._pid(),
+            run_id=self.session.run_id,
+            part_id=ref.part_id,
+            actor="skills",
+        )
+
     def record_servo_reference(self, part_id: str) -> ServoReference | None:
         """With the socket seated in force mode: centre on the axis (lateral compliance), note
         the seat, lift off, look from the seat's view pose and record where the head is
@@ -608,6 +651,7 @@ class RemovalSkills:
                     Z = _plausible_depth(Z, frame.T_world_camera, x, y, float(T_seat[2, 3]))
                     ref = ServoReference(np.array([x * Z, y * Z, Z]), part_id, T_seat, lateral)
                     self.servo_reference = ref
+                    self._save_servo_reference(ref)
         except (KinematicsError, WorkspaceViolation):
             ref = None
         T_hover, q_hover = self._solve_task(T_seat, a.hover_m)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from rapid.geometry import Pose
 from rapid.skills.results import Strategy
@@ -62,3 +63,56 @@ def test_reference_image_cancels_the_hand_eye_error(twin_session):
     assert ob.removed and ob.n_attempts == 1, ob.attempts
     world = s2.cell.extras["world"]
     assert world.ground_truth().parts[B].state == PartState.REMOVED
+
+
+def test_a_resumed_session_starts_with_the_saved_reference(twin_session, tmp_path):
+    from rapid.cell.spec import CellSpec
+    from rapid.skills.operator import ScriptedOperator
+    from rapid.skills.removal import SERVO_REFERENCE_EVENT
+    from rapid.skills.session import CellSession
+    from rapid.skills.twin_cell import build_twin_cell
+    from rapid.store.store import Store
+
+    s1 = twin_session(camera=True, seed=SEED, world_config=CONFIG, name="first")
+    _register_true(s1, [A, B])
+    k1 = s1.skills()
+    [oa] = s1.remove_parts([A], Strategy.SERVO_RETRY)
+    assert oa.removed, oa.attempts
+    ref = k1.servo_reference
+    saved = s1.store.events(kind=SERVO_REFERENCE_EVENT)
+    assert ref is not None and [e.part_id for e in saved] == [A]
+
+    # the run stops; a new session (a new cell) opens the same store and plan
+    spec = CellSpec.default()
+    store = Store.open(tmp_path / "first.sqlite")
+    pid = store.plan_ids()[0]
+    cell = build_twin_cell(spec, store.export_plan(pid), seed=SEED, with_camera=True,
+                           world_config=CONFIG)  # fmt: skip
+    with CellSession(spec, store, cell, operator=ScriptedOperator(), plan_id=pid,
+                     owns_store=True) as s2:  # fmt: skip
+        k2 = s2.skills()
+        assert k2.servo_reference is not None and k2.servo_reference.part_id == A
+        np.testing.assert_allclose(k2.servo_reference.h_camera, ref.h_camera)
+        np.testing.assert_allclose(k2.servo_reference.T_world_seat, ref.T_world_seat)
+        [ob] = s2.remove_parts([B], Strategy.SERVO)
+        assert _lateral_at_contact_m(s2) < 0.0012  # servoed with the saved s*, not the nominal
+        assert ob.removed and ob.n_attempts == 1, ob.attempts
+        assert len(store.events(kind=SERVO_REFERENCE_EVENT)) == 1  # nothing recorded again
+
+
+def test_a_saved_reference_that_does_not_parse_is_ignored(twin_session):
+    from rapid.skills.removal import SERVO_REFERENCE_EVENT, RemovalSkills
+
+    s = twin_session(name="bad")
+    good = {"part_id": A, "h_camera": [0.001, 0.0, 0.1], "T_world_seat": np.eye(4).tolist()}
+    s.store.append_event(SERVO_REFERENCE_EVENT, good, plan_id="another-pack")
+    assert RemovalSkills(s).servo_reference is None  # another plan's reference is not this one's
+    s.store.append_event(SERVO_REFERENCE_EVENT, {"part_id": A, "h_camera": [0.0, 0.0]},
+                         plan_id=s.plan_id)  # fmt: skip
+    assert RemovalSkills(s).servo_reference is None
+    s.store.append_event(SERVO_REFERENCE_EVENT, {"part_id": A, "h_camera": [0.0, 0.0, -0.1],
+                         "T_world_seat": np.eye(4).tolist()}, plan_id=s.plan_id)  # fmt: skip
+    assert RemovalSkills(s).servo_reference is None  # behind the camera
+    s.store.append_event(SERVO_REFERENCE_EVENT, good, plan_id=s.plan_id)
+    ref = RemovalSkills(s).servo_reference
+    assert ref is not None and ref.part_id == A and ref.s_star[0] == pytest.approx(0.01)
