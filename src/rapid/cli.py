@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "rapid.perception.cli",
     "rapid.skills.cli",
     "rapid.agent.cli",
+    "rapid.hmi.cli",
 )
 # Modules with `register_bench(bench_subparsers)`.
 BENCH_MODULES: tuple[str, ...] = (

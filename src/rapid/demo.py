@@ -29,6 +29,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     demo.add_argument("--max-parts", type=int, default=None, help="at most N parts per step")
     demo.add_argument("--interactive", action="store_true", help="ask the operator on the terminal")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
+    demo.add_argument(
+        "--console",
+        nargs="?",
+        type=int,
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the operator's web console on 127.0.0.1:PORT (default 8765) during the run: "
+        "operator requests are answered there, and the run can be paused, resumed or stopped",
+    )
     demo.set_defaults(handler=_handler)
 
 
@@ -42,6 +52,7 @@ def _handler(args) -> int:
         max_parts=args.max_parts,
         strategy=args.strategy,
         progress=not args.no_progress,
+        console_port=args.console,
     )
 
 

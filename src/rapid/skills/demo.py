@@ -11,6 +11,7 @@ its event log) into `--out`. `--resume` continues the store left by an interrupt
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -78,10 +79,12 @@ def run_demo(
     max_parts: int | None = None,
     strategy: str = "servo_retry",
     progress: bool = True,
+    console_port: int | None = None,
 ) -> int:
     from rich.console import Console
 
     from rapid.cell.spec import CellSpec
+    from rapid.errors import ConfigError
     from rapid.plan.templates import ioniq5
     from rapid.skills.executor import Executor
     from rapid.skills.operator import CliOperator, ScriptedOperator
@@ -106,10 +109,28 @@ def run_demo(
     pid = store.plan_ids()[0]
     removed = [p.id for p in store.parts(pid, state="removed")]
     cell = build_twin_cell(spec, store.export_plan(pid), seed=seed, removed=removed)
-    operator = CliOperator() if interactive else ScriptedOperator(default="done",
-                                                                   name="demo operator")  # fmt: skip
+    console = None
+    if console_port is not None:
+        from rapid.hmi import ConsoleServer, WebOperator
+
+        operator = WebOperator()
+    elif interactive:
+        operator = CliOperator()
+    else:
+        operator = ScriptedOperator(default="done", name="demo operator")
     session = CellSession(spec, store, cell, operator=operator, plan_id=pid, owns_store=True)
-    with session:
+    if console_port is not None:
+        operator.control = session.control  # a stop releases a waiting request
+        try:
+            console = ConsoleServer(db, plan_id=pid, operator=operator, control=session.control,
+                                    port=console_port).start()  # fmt: skip
+        except OSError as exc:
+            session.close()
+            raise ConfigError(f"cannot serve the console on port {console_port}: {exc}") from None
+        con.print(f"   operator console: {console.url} (requests wait for an answer there)")
+    with session, contextlib.ExitStack() as stack:
+        if console is not None:
+            stack.callback(console.close)
         ex = Executor(session, strategy=strategy, steps=list(steps), progress=progress,
                       max_parts=max_parts)  # fmt: skip
         con.print(f"2. scan, register and remove steps {', '.join(steps)} with {strategy}")

@@ -308,6 +308,10 @@ class Store:
             for r in self._read(sql, args)
         ]
 
+    def last_event_seq(self) -> int:
+        """The sequence number of the newest event (0: none yet)."""
+        return int(self._read("SELECT COALESCE(MAX(seq), 0) FROM events")[0][0])
+
     # ---- plans --------------------------------------------------------------------------------
     def plan_ids(self) -> list[str]:
         return [r[0] for r in self._read("SELECT id FROM plans ORDER BY position")]

@@ -1,0 +1,45 @@
+"""`rapid console`: the operator's web console over a store (view only; `rapid demo --console`
+attaches it to a running job, with operator requests and pause / resume / stop)."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["register", "DEFAULT_CONSOLE_PORT"]
+
+DEFAULT_CONSOLE_PORT = 8765
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("console", help="serve the operator's web console for a store (view only)")
+    p.add_argument("--store", default="out/demo/rapid.sqlite",
+                   help="the store to show (default: out/demo/rapid.sqlite)")  # fmt: skip
+    p.add_argument("--plan", default=None, help="plan id (default: the store's only plan)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1; the console has no login)")  # fmt: skip
+    p.add_argument("--port", type=int, default=DEFAULT_CONSOLE_PORT,
+                   help=f"port (default {DEFAULT_CONSOLE_PORT}; 0: any free port)")  # fmt: skip
+    p.set_defaults(handler=_console)
+
+
+def _console(args: argparse.Namespace) -> int:
+    import sys
+
+    from rapid.errors import ConfigError
+    from rapid.hmi.server import ConsoleServer
+
+    if not 0 <= args.port <= 65535:
+        raise ConfigError(f"--port must be in [0, 65535], got {args.port}")
+    try:
+        server = ConsoleServer(args.store, plan_id=args.plan, host=args.host, port=args.port)
+    except OSError as exc:
+        raise ConfigError(f"cannot listen on {args.host}:{args.port}: {exc}") from None
+    print(f"RAPID console (view only) for {args.store}: {server.url}  (Ctrl-C to quit)",
+          file=sys.stderr, flush=True)  # fmt: skip
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    return 0

@@ -1,0 +1,100 @@
+"""`WebOperator`: the operator channel of the web console.
+
+The cell's thread calls `request(instruction)` and blocks; the request shows in the console until a
+person answers it there (`answer`), the run is stopped, or `timeout_s` passes (an empty answer:
+declined). Thread-safe: the console's HTTP threads answer, the cell's thread waits.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from dataclasses import dataclass, field
+
+from rapid.errors import ValidationError
+from rapid.skills.control import RunControl
+from rapid.skills.operator import OperatorChannel
+
+__all__ = ["WebOperator", "OperatorRequest", "MAX_ANSWER_CHARS"]
+
+MAX_ANSWER_CHARS = 500
+
+
+@dataclass
+class OperatorRequest:
+    """One open request: `id` (unique per operator), the instruction and when it was asked."""
+
+    id: int
+    instruction: str
+    asked_at: float
+    answer: str | None = None
+    _done: threading.Event = field(default_factory=threading.Event, repr=False)
+
+    def to_json(self) -> dict:
+        return {"id": self.id, "instruction": self.instruction, "asked_at": self.asked_at}
+
+
+class WebOperator(OperatorChannel):
+    """Requests wait for an answer given in the web console.
+
+    Args:
+        name: recorded as the actor of what the operator confirms.
+        control: when given, a stop of the run releases a waiting request (declined).
+        timeout_s: how long a request waits (None: until answered or stopped).
+    """
+
+    def __init__(
+        self,
+        name: str = "console operator",
+        *,
+        control: RunControl | None = None,
+        timeout_s: float | None = None,
+    ) -> None:
+        self.name = name
+        self.control = control
+        self.timeout_s = timeout_s
+        self._ids = itertools.count(1)
+        self._lock = threading.Lock()
+        self._open: dict[int, OperatorRequest] = {}
+        self.answered: list[OperatorRequest] = []
+        """Answered requests, oldest first (the console shows the latest)."""
+
+    def request(self, instruction: str) -> str:
+        req = OperatorRequest(next(self._ids), str(instruction), time.time())
+        with self._lock:
+            self._open[req.id] = req
+        deadline = None if self.timeout_s is None else time.monotonic() + self.timeout_s
+        try:
+            while not req._done.wait(0.1):
+                if self.control is not None and self.control.stopped:
+                    return ""
+                if deadline is not None and time.monotonic() > deadline:
+                    return ""
+            return req.answer or ""
+        finally:
+            with self._lock:
+                self._open.pop(req.id, None)
+
+    def pending(self) -> list[OperatorRequest]:
+        """The requests waiting for an answer, oldest first."""
+        with self._lock:
+            return sorted(self._open.values(), key=lambda r: r.id)
+
+    def answer(self, request_id: int, text: str) -> OperatorRequest:
+        """Answer an open request. `ValidationError` (nothing changes) for an unknown or already
+        answered id, or an empty or over-long answer."""
+        if not isinstance(text, str) or not text.strip():
+            raise ValidationError("the answer must be a non-empty string", path="answer")
+        if len(text) > MAX_ANSWER_CHARS:
+            raise ValidationError(
+                f"the answer is longer than {MAX_ANSWER_CHARS} characters", path="answer"
+            )
+        with self._lock:
+            req = self._open.get(request_id)
+            if req is None or req._done.is_set():
+                raise ValidationError(f"no open operator request {request_id}", path="id")
+            req.answer = text.strip()
+            req._done.set()
+            self.answered.append(req)
+        return req

@@ -1,0 +1,371 @@
+"""`ConsoleServer`: the operator's web console, a small JSON API and one static page.
+
+It sits on top of the store and the session's operator channel and run control, never on devices
+or tables directly (DESIGN: the console calls skills): it reads the store through its own read-only
+connection and acts only through `WebOperator` (answers) and `RunControl` (pause / resume / stop).
+Without them it is a read-only view of a store.
+
+API (JSON; errors are `{"error": "..."}` with a 4xx status and change nothing):
+
+    GET  /api/status                 plan, steps with counts per state, latest run, control, operator
+    GET  /api/parts?step=&state=     parts in plan order (filters optional)
+    GET  /api/events?since=N&limit=  events after seq N, oldest first; without `since` the latest
+    GET  /api/requests               the operator requests waiting for an answer
+    POST /api/requests/<id>          {"answer": "done"}: answer one
+    POST /api/control                {"action": "pause" | "resume" | "stop"}
+
+POST bodies must be `application/json` (so a page on another origin cannot post a plain form) and
+at most 64 KiB. The server binds 127.0.0.1 by default: it has no authentication.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+from rapid.errors import RapidError, StoreError, ValidationError
+from rapid.hmi.operator import WebOperator
+from rapid.plan.models import PartState
+from rapid.skills.control import RunControl
+from rapid.store.store import Store
+
+__all__ = ["ConsoleServer", "MAX_BODY_BYTES", "CONTROL_ACTIONS"]
+
+MAX_BODY_BYTES = 64 * 1024
+CONTROL_ACTIONS = ("pause", "resume", "stop")
+STATIC_DIR = Path(__file__).parent / "static"
+_STATIC = {
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/index.html": ("index.html", "text/html; charset=utf-8"),
+    "/static/app.js": ("app.js", "text/javascript; charset=utf-8"),
+    "/static/style.css": ("style.css", "text/css; charset=utf-8"),
+}
+_STATES = tuple(s.value for s in PartState)
+
+
+class _HttpError(Exception):
+    def __init__(self, status: HTTPStatus, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class ConsoleServer:
+    """The web console on `host:port` (port 0: any free port; see `url`).
+
+    Args:
+        store_path: the SQLite store to show (opened read-only).
+        plan_id: the plan (None: the store's only plan).
+        operator: the session's `WebOperator` (None: no requests to answer).
+        control: the session's `RunControl` (None: no run control).
+        host, port: where to listen.
+    """
+
+    def __init__(
+        self,
+        store_path: str | Path,
+        *,
+        plan_id: str | None = None,
+        operator: WebOperator | None = None,
+        control: RunControl | None = None,
+        host: str = "127.0.0.1",
+        port: int = 0,
+    ) -> None:
+        self.store = Store.open(store_path, readonly=True)
+        try:
+            ids = self.store.plan_ids()
+            if plan_id is None:
+                if len(ids) != 1:
+                    raise StoreError(
+                        f"{store_path}: the console needs one plan, the store holds {ids}; "
+                        "name one with --plan"
+                    )
+                plan_id = ids[0]
+            elif plan_id not in ids:
+                raise StoreError(f"{store_path}: no plan {plan_id!r} (plans: {ids})")
+            plan = self.store.export_plan(plan_id)
+        except BaseException:
+            self.store.close()
+            raise
+        self.plan_id = plan_id
+        self._plan_info = {"id": plan.id, "name": plan.name, "battery_model": plan.battery_model}
+        self._steps = [
+            {"id": st.id, "name": st.name, "actor": str(st.actor),
+             "hazards": [str(h) for h in st.hazards]}
+            for st in plan.steps
+        ]  # fmt: skip
+        self._step_ids = {st["id"] for st in self._steps}
+        self.operator = operator
+        self.control = control
+        self._httpd = ThreadingHTTPServer((host, port), self._handler_class())
+        self._httpd.daemon_threads = True
+        self._thread: threading.Thread | None = None
+
+    # ---- lifecycle ----------------------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        host, port = self._httpd.server_address[:2]
+        return f"http://{host}:{port}/"
+
+    def start(self) -> ConsoleServer:
+        """Serve in a background thread; returns self."""
+        if self._thread is None:
+            self._thread = threading.Thread(
+                target=self._httpd.serve_forever,
+                kwargs={"poll_interval": 0.05},  # shutdown() waits up to one interval
+                name="rapid-console",
+                daemon=True,
+            )
+            self._thread.start()
+        return self
+
+    def serve_forever(self) -> None:
+        """Serve in this thread until `close()` (or Ctrl-C)."""
+        self._httpd.serve_forever()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._httpd.shutdown()
+            self._thread.join(timeout=5)
+            self._thread = None
+        self._httpd.server_close()
+        self.store.close()
+
+    def __enter__(self) -> ConsoleServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- the API ------------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        counts = self.store.counts(self.plan_id)
+        steps = [{**st, "counts": counts.get(st["id"], {})} for st in self._steps]
+        totals: dict[str, int] = {}
+        for c in counts.values():
+            for state, n in c.items():
+                totals[state] = totals.get(state, 0) + n
+        runs = self.store.runs(self.plan_id)
+        run = runs[-1] if runs else None
+        ctl = self.control
+        return {
+            "plan": self._plan_info,
+            "steps": steps,
+            "totals": totals,
+            "run": None
+            if run is None
+            else {
+                "id": run.id,
+                "status": str(run.status),
+                "started_at": run.started_at,
+                "ended_at": run.ended_at,
+            },  # fmt: skip
+            "control": {
+                "attached": ctl is not None,
+                "state": None
+                if ctl is None
+                else ("stopped" if ctl.stopped else "paused" if ctl.paused else "running"),
+            },
+            "operator": {
+                "attached": self.operator is not None,
+                "pending": len(self.operator.pending()) if self.operator else 0,
+            },
+            "last_event_seq": self.store.last_event_seq(),
+        }
+
+    def parts(self, query: dict[str, list[str]]) -> list[dict[str, Any]]:
+        step = _one(query, "step")
+        state = _one(query, "state")
+        if step is not None and step not in self._step_ids:
+            raise _HttpError(HTTPStatus.BAD_REQUEST, f"unknown step {step!r}")
+        if state is not None and state not in _STATES:
+            raise _HttpError(HTTPStatus.BAD_REQUEST, f"unknown state {state!r}; one of {_STATES}")
+        out = []
+        for sp in self.store.parts(self.plan_id, step=step, state=state):
+            p = sp.part
+            out.append(
+                {"id": p.id, "step": sp.step_id, "label": p.label, "kind": str(p.kind),
+                 "state": str(p.state), "attempts": sp.attempts, "source": str(p.source),
+                 "confidence": p.confidence, "registered": p.pose is not None}
+            )  # fmt: skip
+        return out
+
+    def events(self, query: dict[str, list[str]]) -> dict[str, Any]:
+        limit = _int(query, "limit", 100, 1, 1000)
+        since = _int(query, "since", None, 0, None)
+        last = self.store.last_event_seq()
+        if since is None:  # the latest `limit` events
+            since = max(0, last - limit)
+        events = self.store.events(since_seq=since, limit=limit)
+        return {
+            "events": [
+                {
+                    "seq": e.seq,
+                    "ts": e.ts,
+                    "kind": e.kind,
+                    "run_id": e.run_id,
+                    "part_id": e.part_id,
+                    "actor": e.actor,
+                    "data": e.data,
+                }
+                for e in events
+            ],  # fmt: skip
+            "last_seq": last,
+        }
+
+    def requests(self) -> dict[str, Any]:
+        op = self.operator
+        return {
+            "attached": op is not None,
+            "pending": [r.to_json() for r in op.pending()] if op else [],
+            "answered": [
+                {**r.to_json(), "answer": r.answer} for r in (op.answered[-5:] if op else [])
+            ],
+        }
+
+    def answer(self, request_id: str, body: dict[str, Any]) -> dict[str, Any]:
+        if self.operator is None:
+            raise _HttpError(HTTPStatus.CONFLICT, "no operator channel is attached to this console")
+        try:
+            rid = int(request_id)
+        except ValueError:
+            raise _HttpError(HTTPStatus.NOT_FOUND, f"no operator request {request_id!r}") from None
+        try:
+            req = self.operator.answer(rid, body.get("answer"))
+        except ValidationError as exc:
+            status = HTTPStatus.NOT_FOUND if exc.path == "id" else HTTPStatus.BAD_REQUEST
+            raise _HttpError(status, str(exc)) from None
+        return {"id": req.id, "answer": req.answer}
+
+    def act(self, body: dict[str, Any]) -> dict[str, Any]:
+        action = body.get("action")
+        if action not in CONTROL_ACTIONS:
+            raise _HttpError(
+                HTTPStatus.BAD_REQUEST, f"action must be one of {CONTROL_ACTIONS}, got {action!r}"
+            )
+        if self.control is None:
+            raise _HttpError(HTTPStatus.CONFLICT, "no run is attached to this console")
+        if self.control.stopped and action != "stop":
+            raise _HttpError(HTTPStatus.CONFLICT, f"the run was stopped; cannot {action}")
+        getattr(self.control, action)()
+        return {"action": action, "control": self.status()["control"]}
+
+    # ---- HTTP ---------------------------------------------------------------------------------
+    def _handler_class(self) -> type[BaseHTTPRequestHandler]:
+        console = self
+
+        class Handler(BaseHTTPRequestHandler):
+            server_version = "rapid-console"
+
+            def log_message(self, format: str, *args: Any) -> None:  # quiet
+                pass
+
+            def do_GET(self) -> None:
+                url = urlsplit(self.path)
+                if url.path in _STATIC:
+                    name, ctype = _STATIC[url.path]
+                    self._send(HTTPStatus.OK, (STATIC_DIR / name).read_bytes(), ctype)
+                    return
+                query = parse_qs(url.query, keep_blank_values=False)
+                routes = {
+                    "/api/status": lambda: console.status(),
+                    "/api/parts": lambda: {"parts": console.parts(query)},
+                    "/api/events": lambda: console.events(query),
+                    "/api/requests": lambda: console.requests(),
+                }
+                self._json_call(routes.get(url.path))
+
+            def do_POST(self) -> None:
+                url = urlsplit(self.path)
+                try:
+                    body = self._body()
+                except _HttpError as exc:
+                    self._error(exc.status, str(exc))
+                    return
+                if url.path == "/api/control":
+                    self._json_call(lambda: console.act(body))
+                elif url.path.startswith("/api/requests/"):
+                    rid = url.path.removeprefix("/api/requests/")
+                    self._json_call(lambda: console.answer(rid, body))
+                else:
+                    self._error(HTTPStatus.NOT_FOUND, f"no route POST {url.path}")
+
+            def _body(self) -> dict[str, Any]:
+                ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
+                if ctype != "application/json":
+                    raise _HttpError(
+                        HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "the body must be application/json"
+                    )
+                try:
+                    n = int(self.headers.get("Content-Length", ""))
+                except ValueError:
+                    raise _HttpError(HTTPStatus.LENGTH_REQUIRED, "Content-Length needed") from None
+                if n < 0 or n > MAX_BODY_BYTES:
+                    raise _HttpError(
+                        HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+                        f"the body is limited to {MAX_BODY_BYTES} bytes",
+                    )
+                raw = self.rfile.read(n)
+                try:
+                    data = json.loads(raw or b"null")
+                except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+                    raise _HttpError(
+                        HTTPStatus.BAD_REQUEST, f"the body is not JSON: {exc}"
+                    ) from None
+                if not isinstance(data, dict):
+                    raise _HttpError(HTTPStatus.BAD_REQUEST, "the body must be a JSON object")
+                return data
+
+            def _json_call(self, fn) -> None:
+                if fn is None:
+                    self._error(HTTPStatus.NOT_FOUND, f"no route {self.command} {self.path}")
+                    return
+                try:
+                    out = fn()
+                except _HttpError as exc:
+                    self._error(exc.status, str(exc))
+                    return
+                except RapidError as exc:
+                    self._error(HTTPStatus.BAD_REQUEST, str(exc))
+                    return
+                self._send(HTTPStatus.OK, json.dumps(out).encode(), "application/json")
+
+            def _error(self, status: HTTPStatus, message: str) -> None:
+                self._send(status, json.dumps({"error": message}).encode(), "application/json")
+
+            def _send(self, status: HTTPStatus, body: bytes, ctype: str) -> None:
+                self.send_response(status)
+                self.send_header("Content-Type", ctype)
+                self.send_header("Content-Length", str(len(body)))
+                self.send_header("Cache-Control", "no-store")
+                self.end_headers()
+                self.wfile.write(body)
+
+        return Handler
+
+
+def _one(query: dict[str, list[str]], key: str) -> str | None:
+    values = query.get(key)
+    if not values:
+        return None
+    if len(values) > 1:
+        raise _HttpError(HTTPStatus.BAD_REQUEST, f"{key} given {len(values)} times")
+    return values[0]
+
+
+def _int(query: dict[str, list[str]], key: str, default, lo: int, hi: int | None):
+    raw = _one(query, key)
+    if raw is None:
+        return default
+    try:
+        v = int(raw)
+    except ValueError:
+        raise _HttpError(HTTPStatus.BAD_REQUEST, f"{key} must be an integer, got {raw!r}") from None
+    if v < lo or (hi is not None and v > hi):
+        bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise _HttpError(HTTPStatus.BAD_REQUEST, f"{key} must be {bound}, got {v}")
+    return v
