@@ -1,15 +1,16 @@
 # RAPID — the two commands a newcomer runs are `make demo` and `make test`.
 # Both run `make setup` first: a venv in .venv, the package and its pinned dependencies, and the
 # Debian packages the off-screen renderer needs. Setup is idempotent and fast when already done.
-# Orocos KDL (python3-pykdl, the IK benchmark's baseline) is optional: when Debian has it, setup
-# installs it and links its binding into the venv; without it the baseline runs in Python.
+# Optional Debian packages: Orocos KDL (python3-pykdl, the IK benchmark's baseline; setup links its
+# binding into the venv, without it the baseline runs in Python) and Chromium with its driver (the
+# console's browser tests; they are skipped without it).
 
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.rapid-installed
 DEB_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6
-DEB_OPTIONAL := python3-pykdl
+DEB_OPTIONAL := python3-pykdl chromium chromium-driver
 SYSTEM_PY := /usr/lib/python3/dist-packages
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
@@ -33,7 +34,7 @@ system-packages:
 	    echo "installing optional Debian package: $$p"; \
 	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$p >/dev/null 2>&1 \
 	      || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$p) \
-	      || echo "note: $$p is not available; the IK benchmark's KDL baseline will run in Python"; \
+	      || echo "note: the optional Debian package $$p is not available"; \
 	  fi; \
 	done
 
