@@ -150,3 +150,22 @@ def test_new_events_appear_without_a_reload(browser, console):
     assert "skill.test.ping" in li.text and "s02.screw01" in li.text
     first = browser.find_element(By.CSS_SELECTOR, "#events li")
     assert first.get_attribute("data-seq") == str(seq)  # newest on top
+
+
+def test_the_page_takes_the_operator_token_once(browser, tmp_path):
+    from selenium.webdriver.common.by import By
+
+    path = tmp_path / "rapid.sqlite"
+    with Store.open(path) as store:
+        store.import_plan(ioniq5(CellSpec.default()), actor="test")
+    token = "operator-token-for-the-test"
+    with ConsoleServer(path, control=RunControl(), token=token) as server:
+        browser.get(server.url)  # without it: the API refuses, the page says so
+        wait(browser, lambda d: "token" in d.find_element(By.ID, "error").text, "the refusal")
+        browser.get(f"{server.url}?token={token}")
+        wait(browser, lambda d: d.find_elements(By.CSS_SELECTOR, "#steps tbody tr"), "the steps")
+        assert "token" not in browser.current_url  # not left in the address bar
+        browser.refresh()  # kept for the tab
+        wait(browser, lambda d: d.find_elements(By.CSS_SELECTOR, "#steps tbody tr"), "the steps")
+        browser.find_element(By.ID, "btn-pause").click()
+        wait(browser, lambda d: server.control.paused, "paused")

@@ -9,7 +9,6 @@ rapid bench agent --task move,remove --mode tool,mcp --trials 10 --model scripte
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -139,12 +138,9 @@ def _model_kwargs(args: argparse.Namespace) -> dict:
 
 
 def _token(args: argparse.Namespace) -> str | None:
-    if args.token_file:
-        path = Path(args.token_file)
-        if not path.is_file():
-            raise ValidationError(f"token file {path} does not exist", path="token_file")
-        return path.read_text().strip() or None
-    return os.environ.get("RAPID_OPERATOR_TOKEN") or None
+    from rapid.agent.http import operator_token
+
+    return operator_token(args.token_file)
 
 
 def _session_factory(args: argparse.Namespace, operator=None):

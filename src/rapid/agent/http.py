@@ -20,7 +20,14 @@ from typing import Any
 
 from rapid.errors import RapidError, ValidationError
 
-__all__ = ["GuardMiddleware", "HttpMcpServer", "is_loopback", "serve_http", "guarded_app"]
+__all__ = [
+    "GuardMiddleware",
+    "HttpMcpServer",
+    "is_loopback",
+    "operator_token",
+    "serve_http",
+    "guarded_app",
+]
 
 MCP_PATH = "/mcp"
 
@@ -32,6 +39,19 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host.strip("[]")).is_loopback
     except ValueError:
         return False
+
+
+def operator_token(token_file: str | None) -> str | None:
+    """The operator token: the first line of `token_file`, else `RAPID_OPERATOR_TOKEN`, else None."""
+    import os
+    from pathlib import Path
+
+    if token_file:
+        path = Path(token_file)
+        if not path.is_file():
+            raise ValidationError(f"token file {path} does not exist", path="token_file")
+        return path.read_text().strip() or None
+    return os.environ.get("RAPID_OPERATOR_TOKEN") or None
 
 
 class GuardMiddleware:

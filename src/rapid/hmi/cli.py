@@ -19,22 +19,30 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="address to listen on (default 127.0.0.1; the console has no login)")  # fmt: skip
     p.add_argument("--port", type=int, default=DEFAULT_CONSOLE_PORT,
                    help=f"port (default {DEFAULT_CONSOLE_PORT}; 0: any free port)")  # fmt: skip
+    p.add_argument("--token-file", default=None,
+                   help="file holding the operator token (or RAPID_OPERATOR_TOKEN); required "
+                   "when --host is not a loopback address")  # fmt: skip
     p.set_defaults(handler=_console)
 
 
 def _console(args: argparse.Namespace) -> int:
     import sys
 
+    from rapid.agent.http import operator_token
     from rapid.errors import ConfigError
     from rapid.hmi.server import ConsoleServer
 
     if not 0 <= args.port <= 65535:
         raise ConfigError(f"--port must be in [0, 65535], got {args.port}")
+    token = operator_token(args.token_file)
     try:
-        server = ConsoleServer(args.store, plan_id=args.plan, host=args.host, port=args.port)
+        server = ConsoleServer(
+            args.store, plan_id=args.plan, host=args.host, port=args.port, token=token
+        )
     except OSError as exc:
         raise ConfigError(f"cannot listen on {args.host}:{args.port}: {exc}") from None
-    print(f"RAPID console (view only) for {args.store}: {server.url}  (Ctrl-C to quit)",
+    hint = " (open it with ?token=<the operator token>)" if token else ""
+    print(f"RAPID console (view only) for {args.store}: {server.url}{hint}  (Ctrl-C to quit)",
           file=sys.stderr, flush=True)  # fmt: skip
     try:
         server.serve_forever()

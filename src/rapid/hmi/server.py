@@ -14,12 +14,18 @@ API (JSON; errors are `{"error": "..."}` with a 4xx status and change nothing):
     POST /api/requests/<id>          {"answer": "done"}: answer one
     POST /api/control                {"action": "pause" | "resume" | "stop"}
 
-POST bodies must be `application/json` (so a page on another origin cannot post a plain form) and
-at most 64 KiB. The server binds 127.0.0.1 by default: it has no authentication.
+Safe by default, like the MCP server's HTTP transport: it binds 127.0.0.1 unless told otherwise; on
+the loopback interface a request whose `Host` is not the console's own is refused (403: a page
+elsewhere cannot reach it through DNS rebinding); a request whose `Origin`, when present, is not the
+console's own origin is refused (403); bound beyond the loopback interface it requires an operator
+token (`Authorization: Bearer <token>` on every API request, 401 without; starting without one is
+refused), and the page takes it once as `/?token=...`. POST bodies must be `application/json` (so
+another origin cannot post a plain form) and at most 64 KiB.
 """
 
 from __future__ import annotations
 
+import hmac
 import json
 import threading
 from http import HTTPStatus
@@ -28,6 +34,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
+from rapid.agent.http import is_loopback
 from rapid.errors import RapidError, StoreError, ValidationError
 from rapid.hmi.operator import WebOperator
 from rapid.plan.models import PartState
@@ -63,6 +70,7 @@ class ConsoleServer:
         operator: the session's `WebOperator` (None: no requests to answer).
         control: the session's `RunControl` (None: no run control).
         host, port: where to listen.
+        token: the operator token (required unless `host` is a loopback address; >= 16 chars).
     """
 
     def __init__(
@@ -74,7 +82,18 @@ class ConsoleServer:
         control: RunControl | None = None,
         host: str = "127.0.0.1",
         port: int = 0,
+        token: str | None = None,
     ) -> None:
+        if not is_loopback(host) and not token:
+            raise ValidationError(
+                f"serving the console on {host!r} exposes a cell that moves: give an operator "
+                "token (--token-file or RAPID_OPERATOR_TOKEN), or bind to 127.0.0.1",
+                path="host",
+            )
+        if token is not None and len(token) < 16:
+            raise ValidationError("the operator token must be at least 16 characters", path="token")
+        self.token = token
+        self.loopback = is_loopback(host)
         self.store = Store.open(store_path, readonly=True)
         try:
             ids = self.store.plan_ids()
@@ -101,8 +120,15 @@ class ConsoleServer:
         self._step_ids = {st["id"] for st in self._steps}
         self.operator = operator
         self.control = control
-        self._httpd = ThreadingHTTPServer((host, port), self._handler_class())
+        try:
+            self._httpd = ThreadingHTTPServer((host, port), self._handler_class())
+        except BaseException:
+            self.store.close()
+            raise
         self._httpd.daemon_threads = True
+        bound = self._httpd.server_address[1]
+        names = {host, "127.0.0.1", "localhost", "[::1]"} if self.loopback else {host}
+        self._hosts = {f"{h}:{bound}" for h in names}
         self._thread: threading.Thread | None = None
 
     # ---- lifecycle ----------------------------------------------------------------------------
@@ -264,8 +290,31 @@ class ConsoleServer:
             def log_message(self, format: str, *args: Any) -> None:  # quiet
                 pass
 
+            def _refused(self, api: bool) -> bool:
+                """The host / origin / token checks (see the module docstring); True: refused."""
+                host = self.headers.get("Host", "")
+                if console.loopback and host not in console._hosts:
+                    self._error(HTTPStatus.FORBIDDEN, f"host {host!r} is not this console")
+                    return True
+                origin = self.headers.get("Origin")
+                if origin is not None and origin.rstrip("/") != f"http://{host}":
+                    self._error(HTTPStatus.FORBIDDEN, f"origin {origin!r} is not allowed")
+                    return True
+                if api and console.token is not None:
+                    auth = self.headers.get("Authorization", "")
+                    given = auth[7:] if auth.lower().startswith("bearer ") else ""
+                    if not given or not hmac.compare_digest(given.encode(), console.token.encode()):
+                        self._error(
+                            HTTPStatus.UNAUTHORIZED,
+                            "an operator token is required (Authorization: Bearer)",
+                        )
+                        return True
+                return False
+
             def do_GET(self) -> None:
                 url = urlsplit(self.path)
+                if self._refused(api=url.path not in _STATIC):
+                    return
                 if url.path in _STATIC:
                     name, ctype = _STATIC[url.path]
                     self._send(HTTPStatus.OK, (STATIC_DIR / name).read_bytes(), ctype)
@@ -281,6 +330,8 @@ class ConsoleServer:
 
             def do_POST(self) -> None:
                 url = urlsplit(self.path)
+                if self._refused(api=True):
+                    return
                 try:
                     body = self._body()
                 except _HttpError as exc:

@@ -202,3 +202,67 @@ def test_a_store_with_several_plans_needs_a_plan_id(store_path, tmp_path):
         assert get_json(server, "/api/status")[1]["plan"]["id"] == "second-pack"
     with pytest.raises(StoreError, match="no store"):
         ConsoleServer(tmp_path / "missing.sqlite")
+
+
+def raw_request(server, method, path, headers, body=b""):
+    """A request with exactly these headers (urllib would set Host itself)."""
+    import http.client
+
+    host, port = server._httpd.server_address[:2]
+    conn = http.client.HTTPConnection(host, port, timeout=5)
+    try:
+        conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+        for k, v in headers.items():
+            conn.putheader(k, v)
+        conn.putheader("Content-Length", str(len(body)))
+        conn.endheaders(body)
+        r = conn.getresponse()
+        return r.status, r.read()
+    finally:
+        conn.close()
+
+
+def test_a_foreign_host_or_origin_is_refused(console):
+    """DNS rebinding and cross-origin pages: refused, and nothing changes."""
+    port = console._httpd.server_address[1]
+    ok = {"Host": f"127.0.0.1:{port}"}
+    assert raw_request(console, "GET", "/api/status", ok)[0] == 200
+    assert raw_request(console, "GET", "/api/status", {"Host": f"localhost:{port}"})[0] == 200
+    status, body = raw_request(console, "GET", "/api/status", {"Host": f"evil.example:{port}"})
+    assert status == 403 and b"not this console" in body
+    assert raw_request(console, "GET", "/", {"Host": f"evil.example:{port}"})[0] == 403
+    pause = json.dumps({"action": "pause"}).encode()
+    hdr = {**ok, "Content-Type": "application/json", "Origin": "http://evil.example"}
+    status, body = raw_request(console, "POST", "/api/control", hdr, pause)
+    assert status == 403 and b"origin" in body and not console.control.paused
+    hdr["Origin"] = f"http://127.0.0.1:{port}"
+    assert raw_request(console, "POST", "/api/control", hdr, pause)[0] == 200
+    assert console.control.paused
+
+
+def test_an_operator_token_guards_the_api(store_path):
+    token = "a-long-operator-token"
+    with ConsoleServer(store_path, control=RunControl(), token=token) as server:
+        status, data = call(server, "GET", "/api/status", ctype=None)
+        assert status == 401 and "token" in data["error"]
+        assert get(server, "/")[0] == 200  # the page itself holds no data
+        req = urllib.request.Request(server.url + "api/status")
+        req.add_header("Authorization", f"Bearer {token}")
+        with urllib.request.urlopen(req, timeout=5) as r:
+            assert json.loads(r.read())["control"]["state"] == "running"
+        bad = urllib.request.Request(server.url + "api/control", method="POST",
+                                     data=b'{"action": "stop"}')  # fmt: skip
+        bad.add_header("Content-Type", "application/json")
+        bad.add_header("Authorization", "Bearer wrong-token-wrong-token")
+        with pytest.raises(urllib.error.HTTPError) as exc:
+            urllib.request.urlopen(bad, timeout=5)
+        assert exc.value.code == 401 and not server.control.stopped
+
+
+def test_binding_beyond_loopback_needs_a_token(store_path):
+    from rapid.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="operator token"):
+        ConsoleServer(store_path, host="0.0.0.0")
+    with pytest.raises(ValidationError, match="16 characters"):
+        ConsoleServer(store_path, token="short")

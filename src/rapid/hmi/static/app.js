@@ -4,6 +4,17 @@
 
 const POLL_MS = 1000;
 const MAX_EVENTS = 300;
+// the operator token, when the console requires one: given once as ?token=..., kept for the tab
+const TOKEN = (() => {
+  const params = new URLSearchParams(location.search);
+  const t = params.get("token");
+  if (t) {
+    sessionStorage.setItem("rapid-token", t);
+    params.delete("token");
+    history.replaceState(null, "", location.pathname + (params.size ? `?${params}` : ""));
+  }
+  return sessionStorage.getItem("rapid-token");
+})();
 let lastSeq = null;
 let partsStep = "";
 const $ = (id) => document.getElementById(id);
@@ -20,8 +31,10 @@ function el(tag, attrs = {}, ...children) {
 }
 
 async function api(path, body) {
-  const init = body === undefined ? {} : {
-    method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+  const headers = TOKEN ? { Authorization: `Bearer ${TOKEN}` } : {};
+  const init = body === undefined ? { headers } : {
+    method: "POST", headers: { ...headers, "Content-Type": "application/json" },
+    body: JSON.stringify(body),
   };
   const r = await fetch(path, init);
   const data = await r.json();
