@@ -12,6 +12,8 @@ STAMP := $(VENV)/.rapid-installed
 DEB_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6
 DEB_OPTIONAL := python3-pykdl chromium chromium-driver
 SYSTEM_PY := /usr/lib/python3/dist-packages
+# installed, not merely known to dpkg (a removed package keeps its config files and `dpkg -s` works)
+DEB_INSTALLED = dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed"
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
@@ -20,7 +22,7 @@ export PYOPENGL_PLATFORM ?= egl
 setup: system-packages $(STAMP) system-kdl
 
 system-packages:
-	@missing=""; for p in $(DEB_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	@missing=""; for p in $(DEB_PACKAGES); do $(DEB_INSTALLED) || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ]; then \
 	    echo "installing Debian packages:$$missing"; \
@@ -29,7 +31,7 @@ system-packages:
 	    echo "warning: missing Debian packages:$$missing (run as root or install them; rendering needs them)"; \
 	  fi; \
 	fi
-	@for p in $(DEB_OPTIONAL); do dpkg -s $$p >/dev/null 2>&1 && continue; \
+	@for p in $(DEB_OPTIONAL); do $(DEB_INSTALLED) && continue; \
 	  if [ "$$(id -u)" = 0 ]; then \
 	    echo "installing optional Debian package: $$p"; \
 	    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$p >/dev/null 2>&1 \
