@@ -25,6 +25,7 @@ import hashlib, sys
 from rapid.store import Store
 path, child = sys.argv[1], int(sys.argv[2])
 store = Store.open(path)
+store.recover_interrupted()  # as a restarted job does: the killed writer's attempt in progress
 parts = [p.id for p in store.parts(step="s02")]
 i = 0
 while True:
@@ -65,7 +66,7 @@ def _kill_after(proc: subprocess.Popen, lines: int, seen: list[tuple[str, int]])
         assert time.monotonic() < deadline, "writer too slow"
     os.kill(proc.pid, signal.SIGKILL)  # mid-loop: almost surely inside a transaction
     proc.wait(timeout=10)
-    assert proc.returncode == -signal.SIGKILL
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read() if proc.stderr else ""
 
 
 @pytest.mark.timeout(120)
