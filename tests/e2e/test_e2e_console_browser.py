@@ -61,6 +61,16 @@ def wait(driver, predicate, what: str):
     )
 
 
+def texts(driver, selector: str, prop: str = "textContent") -> list[str]:
+    """`prop` of every element matching `selector`, read in the page in one call."""
+    return driver.execute_script(
+        "return [...document.querySelectorAll(arguments[0])].map("
+        "e => arguments[1].split('.').reduce((o, k) => o[k], e))",
+        selector,
+        prop,
+    )
+
+
 def test_the_page_shows_the_plan_and_its_steps(browser, console):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import Select
@@ -70,20 +80,17 @@ def test_the_page_shows_the_plan_and_its_steps(browser, console):
         plan = store.export_plan()
         n_s02 = len(store.parts(step="s02"))
     wait(browser, lambda d: plan.id in d.find_element(By.ID, "plan-name").text, "the plan name")
-    rows = browser.find_elements(By.CSS_SELECTOR, "#steps tbody tr")
-    assert [r.get_attribute("data-step") for r in rows] == [st.id for st in plan.steps]
-    s02 = browser.find_element(By.CSS_SELECTOR, '#steps tr[data-step="s02"] td.pending')
-    assert int(s02.text) == n_s02
+    # read re-rendered content in one script call (no element can go stale between reads)
+    rows = texts(browser, "#steps tbody tr", "dataset.step")
+    assert rows == [st.id for st in plan.steps]
+    assert texts(browser, '#steps tr[data-step="s02"] td.pending') == [str(n_s02)]
     assert browser.find_element(By.ID, "control-state").text == "running"
     assert browser.find_element(By.ID, "btn-resume").get_attribute("disabled") is not None
     # the parts table follows the step filter
     Select(browser.find_element(By.ID, "parts-step")).select_by_value("s02")
-    wait(browser, lambda d: len(d.find_elements(By.CSS_SELECTOR, "#parts tbody tr")) == n_s02,
-         "the s02 parts")  # fmt: skip
-    steps = {
-        td.text for td in browser.find_elements(By.CSS_SELECTOR, "#parts tbody td:nth-child(2)")
-    }
-    assert steps == {"s02"}
+    wait(browser, lambda d: set(texts(d, "#parts tbody td:nth-child(2)")) == {"s02"},
+         "only s02 parts")  # fmt: skip
+    assert len(texts(browser, "#parts tbody tr")) == n_s02
     assert not browser.find_element(By.ID, "error").is_displayed()
 
 

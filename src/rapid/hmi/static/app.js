@@ -16,6 +16,13 @@ const TOKEN = (() => {
   return sessionStorage.getItem("rapid-token");
 })();
 let lastSeq = null;
+const rendered = {};  // what each table shows now: re-rendered only when it changes
+function changed(key, data) {
+  const text = JSON.stringify(data);
+  if (rendered[key] === text) return false;
+  rendered[key] = text;
+  return true;
+}
 let partsStep = "";
 const $ = (id) => document.getElementById(id);
 
@@ -56,6 +63,7 @@ function renderStatus(s) {
   $("btn-pause").disabled = !ctl.attached || ctl.state !== "running";
   $("btn-resume").disabled = !ctl.attached || ctl.state !== "paused";
   $("btn-stop").disabled = !ctl.attached || ctl.state === "stopped";
+  if (!changed("steps", s.steps)) return;
   const body = $("steps").tBodies[0];
   body.replaceChildren(...s.steps.map((st) => {
     const c = st.counts;
@@ -122,6 +130,7 @@ function renderEvents(data) {
 async function refreshParts() {
   const q = partsStep ? `?step=${encodeURIComponent(partsStep)}` : "";
   const data = await api(`/api/parts${q}`);
+  if (!changed("parts", [partsStep, data.parts])) return;
   $("parts").tBodies[0].replaceChildren(...data.parts.map((p) => el("tr", { dataset: { part: p.id } },
     el("td", {}, p.id), el("td", {}, p.step), el("td", {}, p.label),
     el("td", { class: `state state-${p.state}` }, p.state), el("td", { class: "num" }, p.attempts),
