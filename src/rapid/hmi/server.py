@@ -86,8 +86,9 @@ class ConsoleServer:
     ) -> None:
         if not is_loopback(host) and not token:
             raise ValidationError(
-                f"serving the console on {host!r} exposes a cell that moves: give an operator "
-                "token (--token-file or RAPID_OPERATOR_TOKEN), or bind to 127.0.0.1",
+                f"serving the console on {host!r} exposes the cell (and, attached to a run, its "
+                "controls): give an operator token (--token-file or RAPID_OPERATOR_TOKEN), or "
+                "bind to 127.0.0.1",
                 path="host",
             )
         if token is not None and len(token) < 16:
