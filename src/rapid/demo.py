@@ -43,6 +43,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _handler(args) -> int:
+    from rapid.errors import ConfigError
+
+    if args.console is not None:
+        if not 0 <= args.console <= 65535:
+            raise ConfigError(f"--console PORT must be in [0, 65535], got {args.console}")
+        if args.interactive:
+            raise ConfigError("--console and --interactive are alternatives: the operator is asked "
+                              "in the console or on the terminal")  # fmt: skip
     return run_demo(
         Path(args.out),
         seed=args.seed,

@@ -176,3 +176,19 @@ def test_the_page_takes_the_operator_token_once(browser, tmp_path):
         wait(browser, lambda d: d.find_elements(By.CSS_SELECTOR, "#steps tbody tr"), "the steps")
         browser.find_element(By.ID, "btn-pause").click()
         wait(browser, lambda d: server.control.paused, "paused")
+
+
+def test_a_view_only_console_says_so(browser, tmp_path):
+    from selenium.webdriver.common.by import By
+
+    path = tmp_path / "rapid.sqlite"
+    with Store.open(path) as store:
+        store.import_plan(ioniq5(CellSpec.default()), actor="test")
+    with ConsoleServer(path) as server:
+        browser.get(server.url)
+        wait(browser, lambda d: d.find_element(By.ID, "control-state").text == "view only", "view")
+        note = browser.find_element(By.ID, "requests-none")
+        assert note.is_displayed() and "view only" in note.text
+        for button in ("btn-pause", "btn-resume", "btn-stop"):
+            assert browser.find_element(By.ID, button).get_attribute("disabled") is not None
+        assert not [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]

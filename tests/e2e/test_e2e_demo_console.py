@@ -45,7 +45,7 @@ def test_the_demo_waits_for_the_operator_in_the_console(tmp_path):
         opts.add_argument(arg)
     opts.binary_location = CHROMIUM
     driver = webdriver.Chrome(options=opts, service=Service(DRIVER))
-    answered: list[str] = []
+    answered: dict[str, str] = {}  # request id -> instruction, each counted once
     saw_running = False
     try:
         deadline = time.monotonic() + 200
@@ -64,10 +64,13 @@ def test_the_demo_waits_for_the_operator_in_the_console(tmp_path):
             saw_running |= state == "running"
             for item in driver.find_elements(By.CSS_SELECTOR, "#requests .request"):
                 try:
+                    rid = item.get_attribute("data-id")
+                    if rid in answered:
+                        continue
                     text = item.find_element(By.CLASS_NAME, "instruction").text
                     item.find_element(By.CLASS_NAME, "answer-done").click()
-                    answered.append(text)
-                except Exception:  # answered and removed between the two calls
+                    answered[rid] = text
+                except Exception:  # answered and removed between the calls
                     pass
             time.sleep(0.3)
         rc = proc.wait(timeout=30)
@@ -84,4 +87,4 @@ def test_the_demo_waits_for_the_operator_in_the_console(tmp_path):
     # large screw the robot cannot take out)
     assert len(answered) >= 1
     assert report["handed_to_operator"] == len(answered), (answered, report)
-    assert all("by hand" in a for a in answered)
+    assert all("by hand" in a for a in answered.values())

@@ -16,7 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the store to show (default: out/demo/rapid.sqlite)")  # fmt: skip
     p.add_argument("--plan", default=None, help="plan id (default: the store's only plan)")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address to listen on (default 127.0.0.1; the console has no login)")  # fmt: skip
+                   help="address to listen on (default 127.0.0.1; any other address needs an "
+                   "operator token)")  # fmt: skip
     p.add_argument("--port", type=int, default=DEFAULT_CONSOLE_PORT,
                    help=f"port (default {DEFAULT_CONSOLE_PORT}; 0: any free port)")  # fmt: skip
     p.add_argument("--token-file", default=None,

@@ -16,9 +16,10 @@ from rapid.errors import ValidationError
 from rapid.skills.control import RunControl
 from rapid.skills.operator import OperatorChannel
 
-__all__ = ["WebOperator", "OperatorRequest", "MAX_ANSWER_CHARS"]
+__all__ = ["WebOperator", "OperatorRequest", "MAX_ANSWER_CHARS", "MAX_ANSWERED_KEPT"]
 
 MAX_ANSWER_CHARS = 500
+MAX_ANSWERED_KEPT = 50
 
 
 @dataclass
@@ -58,23 +59,26 @@ class WebOperator(OperatorChannel):
         self._lock = threading.Lock()
         self._open: dict[int, OperatorRequest] = {}
         self.answered: list[OperatorRequest] = []
-        """Answered requests, oldest first (the console shows the latest)."""
+        """The latest answered requests (at most `MAX_ANSWERED_KEPT`), oldest first; the store's
+        event log keeps every one."""
 
     def request(self, instruction: str) -> str:
+        if self.control is not None and self.control.stopped:
+            return ""  # the run is over: nobody is asked
         req = OperatorRequest(next(self._ids), str(instruction), time.time())
         with self._lock:
             self._open[req.id] = req
         deadline = None if self.timeout_s is None else time.monotonic() + self.timeout_s
-        try:
-            while not req._done.wait(0.1):
-                if self.control is not None and self.control.stopped:
-                    return ""
-                if deadline is not None and time.monotonic() > deadline:
-                    return ""
-            return req.answer or ""
-        finally:
-            with self._lock:
-                self._open.pop(req.id, None)
+        while not req._done.wait(0.1):
+            stopped = self.control is not None and self.control.stopped
+            if stopped or (deadline is not None and time.monotonic() > deadline):
+                break
+        with self._lock:  # decided under the lock: an answer either counts or is refused
+            self._open.pop(req.id, None)
+            if req._done.is_set():
+                return req.answer or ""
+            req._done.set()  # declined: a late answer gets "no open request"
+            return ""
 
     def pending(self) -> list[OperatorRequest]:
         """The requests waiting for an answer, oldest first."""
@@ -97,4 +101,5 @@ class WebOperator(OperatorChannel):
             req.answer = text.strip()
             req._done.set()
             self.answered.append(req)
+            del self.answered[:-MAX_ANSWERED_KEPT]
         return req

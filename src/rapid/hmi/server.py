@@ -28,6 +28,7 @@ from __future__ import annotations
 import hmac
 import json
 import threading
+from collections.abc import Callable
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -122,11 +123,10 @@ class ConsoleServer:
         self.operator = operator
         self.control = control
         try:
-            self._httpd = ThreadingHTTPServer((host, port), self._handler_class())
+            self._httpd = _ConsoleHTTPServer((host, port), self)
         except BaseException:
             self.store.close()
             raise
-        self._httpd.daemon_threads = True
         bound = self._httpd.server_address[1]
         names = {host, "127.0.0.1", "localhost", "[::1]"} if self.loopback else {host}
         self._hosts = {f"{h}:{bound}" for h in names}
@@ -155,6 +155,7 @@ class ConsoleServer:
         self._httpd.serve_forever()
 
     def close(self) -> None:
+        """Stop serving and close the store connection (requests in flight are cut short)."""
         if self._thread is not None:
             self._httpd.shutdown()
             self._thread.join(timeout=5)
@@ -170,6 +171,7 @@ class ConsoleServer:
 
     # ---- the API ------------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
+        """`GET /api/status` (see the module docstring)."""
         counts = self.store.counts(self.plan_id)
         steps = [{**st, "counts": counts.get(st["id"], {})} for st in self._steps]
         totals: dict[str, int] = {}
@@ -205,6 +207,7 @@ class ConsoleServer:
         }
 
     def parts(self, query: dict[str, list[str]]) -> list[dict[str, Any]]:
+        """`GET /api/parts`: the plan's parts, filtered by `step` and `state`."""
         step = _one(query, "step")
         state = _one(query, "state")
         if step is not None and step not in self._step_ids:
@@ -222,8 +225,9 @@ class ConsoleServer:
         return out
 
     def events(self, query: dict[str, list[str]]) -> dict[str, Any]:
+        """`GET /api/events`: the store's events after `since` (else the latest `limit`)."""
         limit = _int(query, "limit", 100, 1, 1000)
-        since = _int(query, "since", None, 0, None)
+        since = _int(query, "since", None, 0, 2**63 - 1)  # SQLite's INTEGER
         last = self.store.last_event_seq()
         if since is None:  # the latest `limit` events
             since = max(0, last - limit)
@@ -245,6 +249,7 @@ class ConsoleServer:
         }
 
     def requests(self) -> dict[str, Any]:
+        """`GET /api/requests`: the open operator requests and the last answered ones."""
         op = self.operator
         return {
             "attached": op is not None,
@@ -255,6 +260,7 @@ class ConsoleServer:
         }
 
     def answer(self, request_id: str, body: dict[str, Any]) -> dict[str, Any]:
+        """`POST /api/requests/<id>`: answer one open request."""
         if self.operator is None:
             raise _HttpError(HTTPStatus.CONFLICT, "no operator channel is attached to this console")
         try:
@@ -269,6 +275,7 @@ class ConsoleServer:
         return {"id": req.id, "answer": req.answer}
 
     def act(self, body: dict[str, Any]) -> dict[str, Any]:
+        """`POST /api/control`: pause, resume or stop the attached run."""
         action = body.get("action")
         if action not in CONTROL_ACTIONS:
             raise _HttpError(
@@ -281,123 +288,190 @@ class ConsoleServer:
         getattr(self.control, action)()
         return {"action": action, "control": self.status()["control"]}
 
-    # ---- HTTP ---------------------------------------------------------------------------------
-    def _handler_class(self) -> type[BaseHTTPRequestHandler]:
-        console = self
 
-        class Handler(BaseHTTPRequestHandler):
-            server_version = "rapid-console"
+_GET_ROUTES = ("/api/status", "/api/parts", "/api/events", "/api/requests")
+_POST_ROUTES = ("/api/control",)
+_POST_PREFIXES = ("/api/requests/",)
+SOCKET_TIMEOUT_S = 10.0
+"""A request that does not arrive whole within this is dropped (a half-sent one cannot hold a
+handler thread forever)."""
 
-            def log_message(self, format: str, *args: Any) -> None:  # quiet
-                pass
 
-            def _refused(self, api: bool) -> bool:
-                """The host / origin / token checks (see the module docstring); True: refused."""
-                host = self.headers.get("Host", "")
-                if console.loopback and host not in console._hosts:
-                    self._error(HTTPStatus.FORBIDDEN, f"host {host!r} is not this console")
-                    return True
-                origin = self.headers.get("Origin")
-                if origin is not None and origin.rstrip("/") != f"http://{host}":
-                    self._error(HTTPStatus.FORBIDDEN, f"origin {origin!r} is not allowed")
-                    return True
-                if api and console.token is not None:
-                    auth = self.headers.get("Authorization", "")
-                    given = auth[7:] if auth.lower().startswith("bearer ") else ""
-                    if not given or not hmac.compare_digest(given.encode(), console.token.encode()):
-                        self._error(
-                            HTTPStatus.UNAUTHORIZED,
-                            "an operator token is required (Authorization: Bearer)",
-                        )
-                        return True
-                return False
+class _ConsoleHTTPServer(ThreadingHTTPServer):
+    daemon_threads = True
 
-            def do_GET(self) -> None:
-                url = urlsplit(self.path)
-                if self._refused(api=url.path not in _STATIC):
-                    return
-                if url.path in _STATIC:
-                    name, ctype = _STATIC[url.path]
-                    self._send(HTTPStatus.OK, (STATIC_DIR / name).read_bytes(), ctype)
-                    return
-                query = parse_qs(url.query, keep_blank_values=False)
-                routes = {
-                    "/api/status": lambda: console.status(),
-                    "/api/parts": lambda: {"parts": console.parts(query)},
-                    "/api/events": lambda: console.events(query),
-                    "/api/requests": lambda: console.requests(),
-                }
-                self._json_call(routes.get(url.path))
+    def __init__(self, address: tuple[str, int], console: ConsoleServer) -> None:
+        self.console = console
+        super().__init__(address, _Handler)
 
-            def do_POST(self) -> None:
-                url = urlsplit(self.path)
-                if self._refused(api=True):
-                    return
-                try:
-                    body = self._body()
-                except _HttpError as exc:
-                    self._error(exc.status, str(exc))
-                    return
-                if url.path == "/api/control":
-                    self._json_call(lambda: console.act(body))
-                elif url.path.startswith("/api/requests/"):
-                    rid = url.path.removeprefix("/api/requests/")
-                    self._json_call(lambda: console.answer(rid, body))
-                else:
-                    self._error(HTTPStatus.NOT_FOUND, f"no route POST {url.path}")
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        import sys
 
-            def _body(self) -> dict[str, Any]:
-                ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
-                if ctype != "application/json":
-                    raise _HttpError(
-                        HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "the body must be application/json"
-                    )
-                try:
-                    n = int(self.headers.get("Content-Length", ""))
-                except ValueError:
-                    raise _HttpError(HTTPStatus.LENGTH_REQUIRED, "Content-Length needed") from None
-                if n < 0 or n > MAX_BODY_BYTES:
-                    raise _HttpError(
-                        HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-                        f"the body is limited to {MAX_BODY_BYTES} bytes",
-                    )
-                raw = self.rfile.read(n)
-                try:
-                    data = json.loads(raw or b"null")
-                except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                    raise _HttpError(
-                        HTTPStatus.BAD_REQUEST, f"the body is not JSON: {exc}"
-                    ) from None
-                if not isinstance(data, dict):
-                    raise _HttpError(HTTPStatus.BAD_REQUEST, "the body must be a JSON object")
-                return data
+        exc = sys.exc_info()[1]
+        if isinstance(exc, (ConnectionError, TimeoutError)):
+            return  # the client went away: nothing to tell anyone
+        super().handle_error(request, client_address)
 
-            def _json_call(self, fn) -> None:
-                if fn is None:
-                    self._error(HTTPStatus.NOT_FOUND, f"no route {self.command} {self.path}")
-                    return
-                try:
-                    out = fn()
-                except _HttpError as exc:
-                    self._error(exc.status, str(exc))
-                    return
-                except RapidError as exc:
-                    self._error(HTTPStatus.BAD_REQUEST, str(exc))
-                    return
-                self._send(HTTPStatus.OK, json.dumps(out).encode(), "application/json")
 
-            def _error(self, status: HTTPStatus, message: str) -> None:
-                self._send(status, json.dumps({"error": message}).encode(), "application/json")
+class _Handler(BaseHTTPRequestHandler):
+    """One HTTP request against `self.server.console` (see the module docstring)."""
 
-            def _send(self, status: HTTPStatus, body: bytes, ctype: str) -> None:
-                self.send_response(status)
-                self.send_header("Content-Type", ctype)
-                self.send_header("Content-Length", str(len(body)))
-                self.send_header("Cache-Control", "no-store")
-                self.end_headers()
+    server: _ConsoleHTTPServer
+    server_version = "rapid-console"
+    timeout = SOCKET_TIMEOUT_S
+
+    def log_message(self, format: str, *args: Any) -> None:  # quiet: the event log is the record
+        pass
+
+    # ---- methods ------------------------------------------------------------------------------
+    def do_GET(self) -> None:
+        console = self.server.console
+        url = urlsplit(self.path)
+        if self._refused(api=url.path not in _STATIC):
+            return
+        if url.path in _STATIC:
+            name, ctype = _STATIC[url.path]
+            self._send(HTTPStatus.OK, (STATIC_DIR / name).read_bytes(), ctype)
+            return
+        if url.path in _POST_ROUTES or url.path.startswith(_POST_PREFIXES):
+            self._not_allowed("POST")
+            return
+        query = parse_qs(url.query, keep_blank_values=False)
+        routes = {
+            "/api/status": lambda: console.status(),
+            "/api/parts": lambda: {"parts": console.parts(query)},
+            "/api/events": lambda: console.events(query),
+            "/api/requests": lambda: console.requests(),
+        }
+        self._json_call(routes.get(url.path))
+
+    def do_POST(self) -> None:
+        console = self.server.console
+        url = urlsplit(self.path)
+        if self._refused(api=True):
+            return
+        if url.path in _GET_ROUTES or url.path in _STATIC:
+            self._not_allowed("GET")
+            return
+        if url.path not in _POST_ROUTES and not url.path.startswith(_POST_PREFIXES):
+            self._error(HTTPStatus.NOT_FOUND, f"no route POST {url.path}")
+            return
+        try:
+            body = self._body()
+        except _HttpError as exc:
+            self._error(exc.status, str(exc))
+            return
+        if url.path == "/api/control":
+            self._json_call(lambda: console.act(body))
+        else:
+            rid = url.path.removeprefix("/api/requests/")
+            self._json_call(lambda: console.answer(rid, body))
+
+    def _other(self) -> None:
+        self._not_allowed("GET, POST")
+
+    do_HEAD = do_PUT = do_DELETE = do_PATCH = do_OPTIONS = _other
+
+    # ---- checks -------------------------------------------------------------------------------
+    def _refused(self, api: bool) -> bool:
+        """The host / origin / token checks (see the module docstring); True: refused."""
+        console = self.server.console
+        host = self.headers.get("Host", "")
+        if console.loopback and host not in console._hosts:
+            self._error(HTTPStatus.FORBIDDEN, f"host {host!r} is not this console")
+            return True
+        origin = self.headers.get("Origin")
+        if origin is not None and origin.rstrip("/") != f"http://{host}":
+            self._error(HTTPStatus.FORBIDDEN, f"origin {origin!r} is not allowed")
+            return True
+        if api and console.token is not None:
+            auth = self.headers.get("Authorization", "")
+            given = auth[7:] if auth.lower().startswith("bearer ") else ""
+            if not given or not hmac.compare_digest(given.encode(), console.token.encode()):
+                self._error(
+                    HTTPStatus.UNAUTHORIZED, "an operator token is required (Authorization: Bearer)"
+                )
+                return True
+        return False
+
+    def _body(self) -> dict[str, Any]:
+        ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
+        if ctype != "application/json":
+            raise _HttpError(HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "the body must be application/json")
+        raw_length = self.headers.get("Content-Length")
+        if raw_length is None:
+            raise _HttpError(HTTPStatus.LENGTH_REQUIRED, "Content-Length is required")
+        try:
+            n = int(raw_length)
+        except ValueError:
+            n = -1
+        if n < 0:
+            raise _HttpError(HTTPStatus.BAD_REQUEST, f"bad Content-Length {raw_length!r}")
+        if n > MAX_BODY_BYTES:
+            self.close_connection = True  # the unread body must not be parsed as a request
+            raise _HttpError(
+                HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+                f"the body is limited to {MAX_BODY_BYTES} bytes",
+            )
+        raw = self.rfile.read(n)
+        if len(raw) != n:
+            raise _HttpError(
+                HTTPStatus.BAD_REQUEST, f"the body ended after {len(raw)} of {n} bytes"
+            )
+        try:
+            data = json.loads(raw or b"null")
+        except (ValueError, RecursionError) as exc:  # JSONDecodeError, bad UTF-8, deep nesting
+            raise _HttpError(HTTPStatus.BAD_REQUEST, f"the body is not JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise _HttpError(HTTPStatus.BAD_REQUEST, "the body must be a JSON object")
+        return data
+
+    # ---- replies ------------------------------------------------------------------------------
+    def _json_call(self, fn: Callable[[], Any] | None) -> None:
+        if fn is None:
+            self._error(HTTPStatus.NOT_FOUND, f"no route {self.command} {urlsplit(self.path).path}")
+            return
+        try:
+            out = fn()
+        except _HttpError as exc:
+            self._error(exc.status, str(exc))
+            return
+        except RapidError as exc:
+            self._error(HTTPStatus.BAD_REQUEST, str(exc))
+            return
+        except Exception as exc:  # a fault of ours or of the store: a reply, not a dropped socket
+            self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"{type(exc).__name__}: {exc}")
+            return
+        self._send(HTTPStatus.OK, json.dumps(out).encode(), "application/json")
+
+    def _not_allowed(self, allow: str) -> None:
+        self._error(
+            HTTPStatus.METHOD_NOT_ALLOWED,
+            f"{self.command} is not allowed on {urlsplit(self.path).path} (allowed: {allow})",
+            extra={"Allow": allow},
+        )
+
+    def _error(self, status: HTTPStatus, message: str, extra: dict[str, str] | None = None) -> None:
+        body = json.dumps({"error": message}).encode()
+        self._send(status, body, "application/json", extra)
+
+    def _send(
+        self, status: HTTPStatus, body: bytes, ctype: str, extra: dict[str, str] | None = None
+    ) -> None:
+        try:
+            self.send_response(status)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            for k, v in (extra or {}).items():
+                self.send_header(k, v)
+            if self.close_connection:
+                self.send_header("Connection", "close")
+            self.end_headers()
+            if self.command != "HEAD":
                 self.wfile.write(body)
-
-        return Handler
+        except (ConnectionError, TimeoutError):
+            self.close_connection = True  # the client went away
 
 
 def _one(query: dict[str, list[str]], key: str) -> str | None:
@@ -409,7 +483,9 @@ def _one(query: dict[str, list[str]], key: str) -> str | None:
     return values[0]
 
 
-def _int(query: dict[str, list[str]], key: str, default, lo: int, hi: int | None):
+def _int(
+    query: dict[str, list[str]], key: str, default: int | None, lo: int, hi: int | None
+) -> int | None:
     raw = _one(query, key)
     if raw is None:
         return default

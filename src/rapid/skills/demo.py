@@ -124,7 +124,7 @@ def run_demo(
         try:
             console = ConsoleServer(db, plan_id=pid, operator=operator, control=session.control,
                                     port=console_port).start()  # fmt: skip
-        except OSError as exc:
+        except (OSError, OverflowError) as exc:
             session.close()
             raise ConfigError(f"cannot serve the console on port {console_port}: {exc}") from None
         con.print(f"   operator console: {console.url} (requests wait for an answer there)")

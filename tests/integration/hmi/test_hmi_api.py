@@ -4,6 +4,7 @@ through the operator channel and the run control, and bad requests that change n
 from __future__ import annotations
 
 import json
+import socket
 import threading
 import time
 import urllib.error
@@ -143,7 +144,8 @@ def test_stopping_the_run_releases_a_waiting_request(console):
     op = console.operator
     t = threading.Thread(target=lambda: got.setdefault("a", op.request("check the cover")))
     t.start()
-    while not op.pending():
+    deadline = time.monotonic() + 5
+    while not op.pending() and time.monotonic() < deadline:
         time.sleep(0.01)
     assert call(console, "POST", "/api/control", {"action": "stop"}) == (
         200, {"action": "stop", "control": {"attached": True, "state": "stopped"}})  # fmt: skip
@@ -266,3 +268,73 @@ def test_binding_beyond_loopback_needs_a_token(store_path):
         ConsoleServer(store_path, host="0.0.0.0")
     with pytest.raises(ValidationError, match="16 characters"):
         ConsoleServer(store_path, token="short")
+
+
+def _raw_socket(server, data: bytes, half_close: bool = True) -> bytes:
+    """Send raw bytes, close the writing side, read the whole reply."""
+    host, port = server._httpd.server_address[:2]
+    with socket.create_connection((host, port), timeout=5) as s:
+        s.sendall(data)
+        if half_close:
+            s.shutdown(socket.SHUT_WR)
+        chunks = []
+        while chunk := s.recv(65536):
+            chunks.append(chunk)
+    return b"".join(chunks)
+
+
+@pytest.mark.parametrize(
+    ("head", "body", "status", "word"),
+    [
+        ("POST /api/control", b"x", 400, "bad Content-Length"),  # Content-Length: -1
+        ("POST /api/control", b'{"action":"pause"}', 400, "ended after 18 of 100"),  # truncated
+        ("POST /api/control", b"[" * 60_000, 400, "not JSON"),  # nesting deeper than the parser
+        ("POST /api/control", b'{"action": "pause"\xff}', 400, "not JSON"),
+        ("GET /api/events?since=99999999999999999999999", b"", 400, "since must be in"),
+        ("GET /api/control", b"", 405, "not allowed"),
+        ("POST /api/status", b"{}", 405, "not allowed"),
+        ("PUT /api/control", b"{}", 405, "not allowed"),
+        ("DELETE /api/requests/1", b"", 405, "not allowed"),
+    ],
+)
+def test_hostile_requests_get_a_json_error_and_change_nothing(console, head, body, status, word):
+    port = console._httpd.server_address[1]
+    method, path = head.split()
+    length = {"bad Content-Length": "-1", "ended after 18 of 100": "100"}.get(word, str(len(body)))
+    request = (
+        f"{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+        f"Content-Type: application/json\r\nContent-Length: {length}\r\n\r\n"
+    ).encode() + body
+    reply = _raw_socket(console, request)
+    head_line, _, rest = reply.partition(b"\r\n")
+    assert head_line.split()[1] == str(status).encode(), reply[:300]
+    assert word.encode() in rest
+    assert not console.control.paused and not console.control.stopped
+    if status == 405:
+        assert b"Allow: " in rest
+
+
+def test_an_answer_racing_a_stop_is_either_taken_or_refused(store_path):
+    """Whatever the order, what the page is told and what the cell got agree."""
+    from rapid.errors import ValidationError
+
+    for _ in range(20):
+        control = RunControl()
+        op = WebOperator(control=control)
+        got = {}
+        t = threading.Thread(target=lambda op=op, got=got: got.setdefault("a", op.request("x")))
+        t.start()
+        deadline = time.monotonic() + 5
+        while not op.pending() and time.monotonic() < deadline:
+            time.sleep(0.001)
+        [req] = op.pending()
+        control.stop()
+        try:
+            op.answer(req.id, "done")
+            accepted = True
+        except ValidationError:
+            accepted = False
+        t.join(timeout=5)
+        assert got["a"] == ("done" if accepted else "")
+    # once stopped, nobody is asked
+    assert op.request("anything else") == "" and op.pending() == []

@@ -24,6 +24,7 @@ function changed(key, data) {
   return true;
 }
 let partsStep = "";
+const answeredIds = new Set();  // answered here: a poll that read them still open must not revive them
 const $ = (id) => document.getElementById(id);
 
 function el(tag, attrs = {}, ...children) {
@@ -90,6 +91,7 @@ function renderRequests(r) {
   const open = new Set(r.pending.map((q) => String(q.id)));
   for (const li of [...list.children]) if (!open.has(li.dataset.id)) li.remove();
   for (const q of r.pending) {
+    if (answeredIds.has(q.id)) continue;
     if (list.querySelector(`[data-id="${q.id}"]`)) continue;  // keep what is being typed
     const input = el("input", { class: "answer-text", placeholder: "or say what happened" });
     const done = el("button", { class: "primary answer-done" }, "Done");
@@ -98,17 +100,22 @@ function renderRequests(r) {
       el("div", { class: "instruction" }, q.instruction), done, " ", input, " ", send);
     const reply = async (text) => {
       done.disabled = send.disabled = true;
-      try { await api(`/api/requests/${q.id}`, { answer: text }); item.remove(); showError(null); }
+      try {
+        await api(`/api/requests/${q.id}`, { answer: text });
+        answeredIds.add(q.id);
+        item.remove();
+        showError(null);
+      }
       catch (err) { showError(err); done.disabled = send.disabled = false; }
     };
     done.addEventListener("click", () => reply("done"));
     send.addEventListener("click", () => reply(input.value));
     list.append(item);
   }
-  const n = r.pending.length;
+  const n = r.pending.filter((q) => !answeredIds.has(q.id)).length;
   $("requests-count").textContent = n;
   $("requests-count").classList.toggle("hot", n > 0);
-  $("requests-none").hidden = n > 0 || !r.attached;
+  $("requests-none").hidden = n > 0;
   if (!r.attached) $("requests-none").textContent = "No operator channel (view only).";
   $("answered").replaceChildren(...r.answered.slice().reverse().map(
     (q) => el("li", {}, `${q.instruction} → ${q.answer}`)));
@@ -117,6 +124,7 @@ function renderRequests(r) {
 function renderEvents(data) {
   const list = $("events");
   for (const e of data.events) {
+    if (lastSeq !== null && e.seq <= lastSeq) continue;  // already shown
     const when = new Date(e.ts * 1000).toLocaleTimeString();
     list.prepend(el("li", { dataset: { seq: String(e.seq), kind: e.kind } },
       `${when} `, el("span", { class: "kind" }, e.kind),
@@ -129,7 +137,9 @@ function renderEvents(data) {
 
 async function refreshParts() {
   const q = partsStep ? `?step=${encodeURIComponent(partsStep)}` : "";
+  const step = partsStep;
   const data = await api(`/api/parts${q}`);
+  if (step !== partsStep) return;  // the filter changed while this was in flight
   if (!changed("parts", [partsStep, data.parts])) return;
   $("parts").tBodies[0].replaceChildren(...data.parts.map((p) => el("tr", { dataset: { part: p.id } },
     el("td", {}, p.id), el("td", {}, p.step), el("td", {}, p.label),
@@ -137,7 +147,10 @@ async function refreshParts() {
     el("td", {}, p.source))));
 }
 
+let polling = false;
 async function poll() {
+  if (polling) return;  // one poll at a time: a slow one must not overlap the next
+  polling = true;
   try {
     renderStatus(await api("/api/status"));
     renderRequests(await api("/api/requests"));
@@ -147,6 +160,8 @@ async function poll() {
     showError(null);
   } catch (err) {
     showError(err);
+  } finally {
+    polling = false;
   }
 }
 
