@@ -5,15 +5,6 @@ only the `rapid.devices` interfaces, never the twin's world. `move_to_pose` is t
 Cartesian target becomes a joint motion: envelope check, the closed-form 7-DoF IK
 (`rapid.kinematics.GantryIK`), a joint move within the spec's speed limits; its planned duration is
 added to the clock.
-
-The IK's filters (the paper's: limits, wrist clearance, triangle) do not see the tool: on about
-half of the cover's hover poses the closest configuration folds the forearm onto the nut-runner's
-body. `solve(closest=True)` (the task poses, hover and transfer moves) therefore takes the closest
-configuration that is free in the cell's collision model (`rapid.motion.CollisionModel` with its
-5 mm margin: the arm and tool against themselves, the gantry and the pack's tray; the lid and the
-parts are left out because the approach touches them by design) and refuses when none is. The
-camera's view poses (`closest=False`) keep the IK's ranking for now: their linear moves are only
-known to work from that family.
 """
 
 from __future__ import annotations
@@ -51,7 +42,6 @@ class Cell:
     roi_camera: Camera | None = None
     tickers: list = field(default_factory=list)
     _ik: Any = None
-    _collision: Any = None
 
     @property
     def simulated(self) -> bool:
@@ -105,10 +95,8 @@ class Cell:
     def solve(
         self, T_world_tcp: np.ndarray, q_from: np.ndarray | None = None, *, closest: bool = True
     ) -> np.ndarray:
-        """The joint solution for a TCP target in `world`: with `closest` the collision-free one
-        nearest `q_from` (default: the arm's configuration), else the IK's best-ranked one.
-        `WorkspaceViolation` outside the envelope, `UnreachableError` without a solution (or, with
-        `closest`, when every solution collides)."""
+        """The best joint solution for a TCP target in `world`; `WorkspaceViolation` outside the
+        envelope, `UnreachableError` without a solution."""
         why = self.spec.workspace.violation(np.asarray(T_world_tcp)[:3, 3])
         if why is not None:
             raise WorkspaceViolation(why)
@@ -126,26 +114,7 @@ class Cell:
         # the closest valid configuration keeps the arm's family: short, predictable moves
         if not closest:
             return res.best  # the IK's ranking (clearance, triangle area, joint distance)
-        free = self.collision_model().is_free
-        for k in np.argsort(res.joint_distance, kind="stable"):
-            if free(res.q[k]):
-                return res.q[k]
-        raise UnreachableError(
-            f"all {len(res)} joint solutions for the TCP at "
-            f"{np.round(T_world_tcp[:3, 3], 4).tolist()} collide (the arm with its tool, the "
-            "gantry or the pack's tray)"
-        )
-
-    def collision_model(self):
-        """The cell's collision model for `solve` (see the module docstring); built on first use.
-        Not thread-safe, like the session that owns the cell."""
-        if self._collision is None:
-            from rapid.motion.collision import DEFAULT_MARGIN_M, CollisionModel
-
-            self._collision = CollisionModel(
-                self.spec, cover=False, parts_collide=False, margin_m=DEFAULT_MARGIN_M
-            )
-        return self._collision
+        return res.q[int(np.argmin(res.joint_distance))]
 
     def move_to_pose(self, T_world_tcp: np.ndarray, *, speed_scale: float = 1.0) -> float:
         """Joint move to the TCP target; returns the planned duration [s] (added to the clock)."""
