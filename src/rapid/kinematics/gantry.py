@@ -76,6 +76,16 @@ __all__ = [
 ]
 
 _TAU = 2.0 * math.pi
+_VALUE_FIELDS = (
+    "cost",
+    "joint_distance",
+    "proximity",
+    "area_penalty",
+    "clearance_m",
+    "triangle_area_m2",
+    "manipulability",
+)
+"""The result fields the compiled kernels return as rows of one value block, in its order."""
 DEFAULT_GANTRY_OFFSETS_M: tuple[float, ...] = tuple(round(0.1 * k, 10) for k in range(-10, 11))
 """Gantry candidates relative to the current position [m]: -1.0 .. +1.0 in 0.1 m steps."""
 
@@ -606,13 +616,7 @@ class GantryIK:
         r = object.__new__(IKResult)  # the frozen dataclass without its per-field setattr
         r.__dict__.update(
             q=q,
-            cost=v[0],
-            joint_distance=v[1],
-            proximity=v[2],
-            area_penalty=v[3],
-            clearance_m=v[4],
-            triangle_area_m2=v[5],
-            manipulability=v[6],
+            **dict(zip(_VALUE_FIELDS, v, strict=True)),
             family=fam,
             candidates=8 * len(g),
             gantry_candidates_m=g,
@@ -630,13 +634,7 @@ class GantryIK:
         )
         return IKBatchResult(
             q=q,
-            cost=v[0],
-            joint_distance=v[1],
-            proximity=v[2],
-            area_penalty=v[3],
-            clearance_m=v[4],
-            triangle_area_m2=v[5],
-            manipulability=v[6],
+            **dict(zip(_VALUE_FIELDS, v, strict=True)),
             family=fam,
             n_valid=n_valid,
             candidates=cand,

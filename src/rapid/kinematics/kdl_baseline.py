@@ -134,6 +134,27 @@ class _RestartingSolver:
         for _ in range(seeds - 1):
             yield rng.uniform(self.spec.q_lower, self.spec.q_upper)
 
+    def _attempts(
+        self,
+        T_world_tcp: np.ndarray,
+        q_current: np.ndarray,
+        seeds: int,
+        rng: np.random.Generator | None,
+        tally: _Tally,
+    ) -> Iterator[tuple[int, np.ndarray, bool]]:
+        """`(k, q, converged)` per seed; `tally` adds up the time of the solves only, so what
+        the caller does between attempts (the filter checks) is not counted."""
+        clock = time.perf_counter
+        for k, seed in enumerate(self._seeds(q_current, seeds, rng)):
+            t0 = clock()
+            q, conv, it = self.solve(T_world_tcp, seed)
+            tally.spent_s += clock() - t0
+            tally.iterations = (
+                None if it is None or tally.iterations is None else tally.iterations + it
+            )
+            tally.converged |= conv
+            yield k, q, conv
+
     def solve_restarts(
         self,
         T_world_tcp: np.ndarray,
@@ -147,21 +168,12 @@ class _RestartingSolver:
         Stops at the first converged solution that `accept` (default: any) passes. `time_s`
         counts the attempts only, not `accept`.
         """
-        clock = time.perf_counter
-        spent = 0.0
-        total: int | None = 0
-        converged_any = False
+        tally = _Tally()
         q = np.asarray(q_current, dtype=float)
-        for k, seed in enumerate(self._seeds(q_current, seeds, rng)):
-            t0 = clock()
-            q, conv, it = self.solve(T_world_tcp, seed)
-            spent += clock() - t0
-            total = None if it is None or total is None else total + it
-            if conv:
-                converged_any = True
-                if accept is None or accept(q):
-                    return KdlResult(q, True, True, total, k + 1, spent)
-        return KdlResult(q, False, converged_any, total, seeds, spent)
+        for k, q, conv in self._attempts(T_world_tcp, q_current, seeds, rng, tally):
+            if conv and (accept is None or accept(q)):
+                return KdlResult(q, True, True, tally.iterations, k + 1, tally.spent_s)
+        return KdlResult(q, False, tally.converged, tally.iterations, seeds, tally.spent_s)
 
     def solve_best(
         self,
@@ -179,22 +191,25 @@ class _RestartingSolver:
         first success, because one converged seed says nothing about the configurations it missed.
         `time_s` counts the attempts only, not `score`.
         """
-        clock = time.perf_counter
-        spent = 0.0
-        total: int | None = 0
-        converged_any = False
+        tally = _Tally()
         best_q, best_score = np.asarray(q_current, dtype=float), math.inf
-        for seed in self._seeds(q_current, seeds, rng):
-            t0 = clock()
-            q, conv, it = self.solve(T_world_tcp, seed)
-            spent += clock() - t0
-            total = None if it is None or total is None else total + it
-            if conv:
-                converged_any = True
-                value = score(q)
-                if value is not None and value < best_score:
-                    best_q, best_score = q, value
-        return KdlResult(best_q, math.isfinite(best_score), converged_any, total, seeds, spent)
+        for _, q, conv in self._attempts(T_world_tcp, q_current, seeds, rng, tally):
+            value = score(q) if conv else None
+            if value is not None and value < best_score:
+                best_q, best_score = q, value
+        return KdlResult(
+            best_q, math.isfinite(best_score), tally.converged, tally.iterations, seeds,
+            tally.spent_s,
+        )  # fmt: skip
+
+
+@dataclass
+class _Tally:
+    """What the attempts of one restarted solve add up to."""
+
+    spent_s: float = 0.0
+    iterations: int | None = 0
+    converged: bool = False
 
 
 class KdlNrJlSolver(_RestartingSolver):
