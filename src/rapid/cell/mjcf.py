@@ -70,6 +70,7 @@ from rapid.geometry import matrix_to_quat
 
 __all__ = [
     "PartGeom",
+    "CoverShape",
     "build_cell_mjcf",
     "JOINT_NAMES",
     "ARM_JOINT_NAMES",
@@ -230,7 +231,61 @@ def _arch(spec: CellSpec) -> list[str]:
     return out
 
 
-def _battery(spec: CellSpec, cover: bool) -> tuple[list[str], list[str]]:
+@dataclass(frozen=True)
+class CoverShape:
+    """The top cover's surfaces in the `battery` frame [m]: a raised central panel whose top is at
+    `top_z`, and a perimeter flange (the band the cover fasteners go through), `flange_width_m`
+    wide, whose top is at `flange_z` and whose lip reaches `lip_m` past the pack's outline;
+    `wall_m`: the horizontal run of the panel's side wall (it belongs to the panel). Each is a
+    sheet `COVER_THICKNESS_M` thick under its surface. The pack model's cover, as the twin's
+    cover geometry describes it (`rapid.run.twin_cell` passes it in); without one the cover is a
+    flat box at the pack's full height, which lies above the flange."""
+
+    top_z: float
+    flange_z: float
+    flange_width_m: float
+    lip_m: float = 0.0
+    wall_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        vals = (self.top_z, self.flange_z, self.flange_width_m, self.lip_m, self.wall_m)
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"cover shape needs finite values, got {vals}")
+        if self.flange_width_m <= 0 or self.lip_m < 0 or self.wall_m < 0:
+            raise ValueError(
+                f"flange width must be > 0, lip and wall >= 0, got {self.flange_width_m}, "
+                f"{self.lip_m}, {self.wall_m}"
+            )
+
+
+def _cover_geoms(spec: CellSpec, shape: CoverShape) -> list[str]:
+    """The panel (`battery_cover`) and the four flange strips (`battery_cover_flange_{0..3}`)."""
+    L, W, _ = spec.battery.size_m
+    t = COVER_THICKNESS_M
+    px = 0.5 * L - shape.flange_width_m  # the panel's footprint, its wall included
+    py = 0.5 * W - shape.flange_width_m
+    ox, oy = 0.5 * L + shape.lip_m, 0.5 * W + shape.lip_m
+    out = []
+    T = np.eye(4)
+    T[2, 3] = shape.top_z - 0.5 * t
+    out.append(_box("battery_cover", T, (px, py, 0.5 * t)))
+    z = shape.flange_z - 0.5 * t
+    # two strips along x over the whole length, two along y between them
+    for i, (cx, cy, hx, hy) in enumerate(
+        (
+            (0.0, 0.5 * (py + oy), ox, 0.5 * (oy - py)),
+            (0.0, -0.5 * (py + oy), ox, 0.5 * (oy - py)),
+            (0.5 * (px + ox), 0.0, 0.5 * (ox - px), py),
+            (-0.5 * (px + ox), 0.0, 0.5 * (ox - px), py),
+        )
+    ):
+        T = np.eye(4)
+        T[:3, 3] = (cx, cy, z)
+        out.append(_box(f"battery_cover_flange_{i}", T, (hx, hy, 0.5 * t)))
+    return out
+
+
+def _battery(spec: CellSpec, cover: bool | CoverShape) -> tuple[list[str], list[str]]:
     b = spec.battery
     L, W, H = b.size_m
     T_wb = b.placement.matrix()
@@ -247,7 +302,9 @@ def _battery(spec: CellSpec, cover: bool) -> tuple[list[str], list[str]]:
             (0.5 * L, 0.5 * W, 0.5 * body_h),
         )
     ]
-    if cover:
+    if isinstance(cover, CoverShape):
+        battery += _cover_geoms(spec, cover)
+    elif cover:
         Tc = np.eye(4)
         Tc[2, 3] = H - 0.5 * COVER_THICKNESS_M
         battery.append(_box("battery_cover", Tc, (0.5 * L, 0.5 * W, 0.5 * COVER_THICKNESS_M)))
@@ -282,14 +339,15 @@ def _parts(parts: Iterable[PartGeom]) -> list[str]:
 
 
 def build_cell_mjcf(
-    spec: CellSpec, parts: Iterable[PartGeom] | None = None, *, cover: bool = True
+    spec: CellSpec, parts: Iterable[PartGeom] | None = None, *, cover: bool | CoverShape = True
 ) -> str:
     """The cell as an MJCF document (metres, radians; see the module docstring for names).
 
     Args:
         spec: the cell.
         parts: optional plan parts as small cylinders (`PartGeom`), in `world`.
-        cover: whether the pack's top cover is in place.
+        cover: whether the pack's top cover is in place: True a flat box at the pack's height,
+            a `CoverShape` its panel and flange, False none.
     """
     table, battery = _battery(spec, cover)
     g = spec.gantry

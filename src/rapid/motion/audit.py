@@ -27,9 +27,14 @@ instantaneous, so polling `joint_positions()` from a thread would see nothing be
 the table above is what can be measured.
 
 Allowed contacts: the socket (`tool_socket`) touching the fastener it is seated on, during the
-force-mode descent and while in force mode, and nothing else. The seated fastener is the part
+force-mode descent, while in force mode and on the lift-off from it (the linear move that
+follows a hold starts on the seat), and nothing else. The seated fastener is the part
 primitive nearest the socket tip at the end of the descent (within `SEAT_RADIUS_M`); with parts not
-modelled as obstacles the socket has nothing it may touch, and every contact counts.
+modelled as obstacles the socket has nothing it may touch, and every contact counts. In force
+mode, the socket within the margin of the cover but at least `SEATED_COVER_CLEARANCE_M` from it is
+allowed as well (counted in `allowed_near_cover`): a socket resting on a 4 mm head lies less than
+the 5 mm margin above the sheet the fastener goes through, touching only the head; a socket that
+landed on the cover itself (a miss) is nearer than that, and counts.
 
 Units: m, rad. `q = [gantry_m, j1..j6]`.
 """
@@ -46,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from rapid.cell.mjcf import PartGeom
+from rapid.cell.mjcf import CoverShape, PartGeom
 from rapid.cell.spec import CellSpec
 from rapid.devices.interfaces import Arm, JointTrajectory
 from rapid.devices.wrapping import WrappedArmState
@@ -56,6 +61,7 @@ from rapid.motion.collision import CollisionModel
 __all__ = [
     "AUDIT_RESOLUTION_M",
     "SEAT_RADIUS_M",
+    "SEATED_COVER_CLEARANCE_M",
     "AuditReport",
     "AuditingArm",
     "ExecutedMotion",
@@ -66,6 +72,10 @@ __all__ = [
 
 AUDIT_RESOLUTION_M = 0.005
 """Largest robot-point displacement between consecutive audited samples [m]."""
+
+SEATED_COVER_CLEARANCE_M = 0.0015
+"""In force mode, the socket this far or farther from the cover is resting on a head, not on the
+sheet (the lowest heads stand 4 mm; the arm's nominal-to-true error is about 1 mm) [m]."""
 
 SEAT_RADIUS_M = 0.02
 """A part primitive this close to the socket tip at the end of a descent is the seated fastener
@@ -315,13 +325,14 @@ class PairStats:
 class AuditReport:
     """The audit of a list of executed motions (see `audit_trajectories`).
 
-    motions / samples: audited; flagged_motions / flagged_samples: holding at least one
-    non-allowed pair closer than the margin; colliding_samples: of those, penetrating (signed
-    distance < 0); allowed_samples: samples whose only contacts are the socket on its seated
-    fastener during force mode; by_pair: per geom pair (sorted names); penetrations_m: per
-    colliding sample its deepest penetration (> 0) [m]; by_kind: flagged motions per
-    `MotionKind`; rebuilt_failures: linear paths the IK could not rebuild (checked as
-    joint-space lines instead); check_s: wall time of the checks [s].
+        motions / samples: audited; flagged_motions / flagged_samples: holding at least one
+        non-allowed pair closer than the margin; colliding_samples: of those, penetrating (signed
+        distance < 0); allowed_samples: samples whose only contacts are the socket on its seated
+        fastener during force mode, or in force mode near the cover without touching it (of those,
+    allowed_near_cover: with the socket near the cover); by_pair: per geom pair (sorted names); penetrations_m: per
+        colliding sample its deepest penetration (> 0) [m]; by_kind: flagged motions per
+        `MotionKind`; rebuilt_failures: linear paths the IK could not rebuild (checked as
+        joint-space lines instead); check_s: wall time of the checks [s].
     """
 
     margin_m: float
@@ -334,11 +345,14 @@ class AuditReport:
     flagged_samples: int = 0
     colliding_samples: int = 0
     allowed_samples: int = 0
+    allowed_near_cover: int = 0
     by_pair: dict[tuple[str, str], PairStats] = field(default_factory=dict)
     penetrations_m: list[float] = field(default_factory=list, repr=False)
     by_kind: dict[str, list[int]] = field(default_factory=dict)
     rebuilt_failures: int = 0
     check_s: float = 0.0
+    flagged_indices: list[int] = field(default_factory=list, repr=False)
+    """Positions of the flagged motions in the audited list."""
 
     @property
     def penetration_median_m(self) -> float:
@@ -366,6 +380,7 @@ class AuditReport:
             "flagged_samples": self.flagged_samples,
             "colliding_samples": self.colliding_samples,
             "allowed_samples": self.allowed_samples,
+            "allowed_near_cover": self.allowed_near_cover,
             "penetration_median_m": self.penetration_median_m,
             "penetration_worst_m": self.penetration_worst_m,
             "by_kind": {k: {"motions": v[0], "flagged": v[1]} for k, v in self.by_kind.items()},
@@ -393,7 +408,8 @@ class AuditReport:
             f"{'obstacles' if self.parts_collide else 'not obstacles'}",
             f"penetration median {1000 * self.penetration_median_m:.1f} mm, worst "
             f"{1000 * self.penetration_worst_m:.1f} mm; allowed (socket on its seated fastener "
-            f"in force mode): {self.allowed_samples} samples",
+            f"in force mode): {self.allowed_samples} samples, {self.allowed_near_cover} of them with the "
+            f"socket resting >= {1000 * SEATED_COVER_CLEARANCE_M:g} mm above the cover",
             "by motion kind (flagged / executed): "
             + ", ".join(f"{k} {v[1]}/{v[0]}" for k, v in sorted(self.by_kind.items())),
         ]
@@ -410,7 +426,7 @@ def audit_trajectories(
     motions: Iterable[ExecutedMotion | JointTrajectory | np.ndarray],
     *,
     margin_m: float = 0.0,
-    cover: bool = True,
+    cover: bool | CoverShape = True,
     parts: Sequence[PartGeom] | None = None,
     parts_collide: bool = True,
     resolution_m: float = AUDIT_RESOLUTION_M,
@@ -424,7 +440,7 @@ def audit_trajectories(
         motions: `ExecutedMotion`s (from `AuditingArm.motions`), or joint trajectories / `(N, 7)`
             arrays (straight in joint space between samples).
         margin_m: a pair closer than this counts [m] (0: penetration only).
-        cover: whether the pack's top cover is an obstacle.
+        cover: whether the pack's top cover is an obstacle (a `CoverShape`: its panel and flange).
         parts: plan parts as primitives (None: none); `parts_collide`: whether they are obstacles.
         resolution_m: largest robot-point displacement between samples [m].
         allowed: whether the socket's contact with its seated fastener in force mode is allowed.
@@ -444,22 +460,26 @@ def audit_trajectories(
     report = AuditReport(
         margin_m=model.margin_m,
         resolution_m=resolution_m,
-        cover=cover,
+        cover=bool(cover),
         parts_collide=parts_collide,
     )
     part_pos = {f"part/{p.name}": np.asarray(p.p_world, dtype=float) for p in parts or ()}
     rebuild = _LinearRebuilder(spec)
     t0 = time.perf_counter()
     seated: str | None = None
-    for item in motions:
+    previous: MotionKind | None = None
+    for index, item in enumerate(motions):
         motion = _as_motion(item)
         path = _path(motion, rebuild, report)
         samples = _resample(model, path, resolution_m)
-        force = motion.kind in FORCE_KINDS
+        # the lift-off (the linear move that ends a force-mode hold) leaves the same seat
+        lift_off = motion.kind == MotionKind.LINEAR and previous in FORCE_KINDS
+        force = motion.kind in FORCE_KINDS or lift_off
         if motion.kind == MotionKind.FORCE_DESCENT:
             seated = _seated_part(spec, motion.q[-1], part_pos) if allowed else None
         elif not force:
             seated = None
+        previous = motion.kind
         kind = report.by_kind.setdefault(str(motion.kind), [0, 0])
         kind[0] += 1
         report.motions += 1
@@ -474,9 +494,11 @@ def audit_trajectories(
                 c
                 for c in contacts
                 if not (force and seated is not None and _is_seat(c.geom1, c.geom2, seated))
+                and not (force and _resting_over_cover(c))
             ]
             if not counted:
                 report.allowed_samples += 1
+                report.allowed_near_cover += any(_resting_over_cover(c) for c in contacts)
                 continue
             flagged = True
             report.flagged_samples += 1
@@ -497,6 +519,7 @@ def audit_trajectories(
             report.by_pair[key].motions += 1
         if flagged:
             report.flagged_motions += 1
+            report.flagged_indices.append(index)
             kind[1] += 1
     report.check_s = time.perf_counter() - t0
     return report
@@ -508,6 +531,12 @@ def _as_motion(item: ExecutedMotion | JointTrajectory | np.ndarray) -> ExecutedM
     if isinstance(item, JointTrajectory):
         return ExecutedMotion(MotionKind.TRAJECTORY, item.q, "trajectory")
     return ExecutedMotion(MotionKind.TRAJECTORY, np.asarray(item, dtype=float), "array")
+
+
+def _resting_over_cover(c) -> bool:
+    """The socket near the cover without touching it (see `SEATED_COVER_CLEARANCE_M`)."""
+    other = c.geom2 if c.geom1 == "tool_socket" else c.geom1 if c.geom2 == "tool_socket" else ""
+    return other.startswith("battery_cover") and c.distance_m >= SEATED_COVER_CLEARANCE_M
 
 
 def _is_seat(g1: str, g2: str, seated: str) -> bool:

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from rapid.cell.mjcf import PART_CONTYPE, ROBOT_BODIES, PartGeom, build_cell_mjcf
+from rapid.cell.mjcf import PART_CONTYPE, ROBOT_BODIES, CoverShape, PartGeom, build_cell_mjcf
 from rapid.cell.spec import CellSpec
 from rapid.errors import KinematicsError
 
@@ -61,7 +61,7 @@ class CollisionModel:
     Args:
         spec: the cell.
         parts: plan parts as small primitives (`rapid.cell.mjcf.PartGeom`).
-        cover: whether the pack's top cover is in place.
+        cover: whether the pack's top cover is in place (a `CoverShape`: its panel and flange).
         margin_m: clearance below which a pair counts as colliding [m].
         resolution_m: largest robot-point displacement between segment samples [m]; defaults to
             `margin_m` (which makes the segment check continuous, see the module docstring), or
@@ -76,7 +76,7 @@ class CollisionModel:
         spec: CellSpec,
         parts: Iterable[PartGeom] | None = None,
         *,
-        cover: bool = True,
+        cover: bool | CoverShape = True,
         margin_m: float = DEFAULT_MARGIN_M,
         resolution_m: float | None = None,
         parts_collide: bool = True,

@@ -24,7 +24,7 @@ from rapid.cell.spec import CellSpec
 from rapid.skills.cell import Cell
 from rapid.skills.clock import CellClock
 
-__all__ = ["build_twin_cell", "DEFAULT_TWIN_CONFIG", "ROI_PX", "SimTime"]
+__all__ = ["build_twin_cell", "twin_cover_shape", "DEFAULT_TWIN_CONFIG", "ROI_PX", "SimTime"]
 
 ROI_PX = 96
 """Side of the region-of-interest renders used for servoing and post-checks [px]."""
@@ -89,6 +89,24 @@ class _DeviceTime:
             if beat and self.time.now() < t:
                 self.nut.heartbeat()
                 self.gantry.heartbeat()
+
+
+def twin_cover_shape(world):
+    """The pack model's cover for the collision checks (`rapid.cell.mjcf.CoverShape`) from the
+    twin pack's cover geometry: its raised panel and the lower flange the cover fasteners sit
+    on (a flat box at the pack's height would hold every seated socket inside it)."""
+    from rapid.cell.mjcf import CoverShape
+    from rapid.twin.cover import CoverGeometry
+
+    g = getattr(world, "_cover_geometry", None)
+    if not isinstance(g, CoverGeometry):
+        return None
+    return CoverShape(
+        top_z=float(g.top_z),
+        flange_z=float(g.flange_z),
+        flange_width_m=float(g.flange_width_m),
+        lip_m=float(g.lip_m),
+    )
 
 
 def build_twin_cell(
@@ -165,7 +183,15 @@ def build_twin_cell(
         nut_sim.on_motor_stop = nut_sim.model.disengage
         follower = _DeviceTime(sim_time, gantry_sim, nut_sim, gantry, nut, arm)
         clock.on_advance.append(follower.follow)
-        cell = Cell(spec=spec, arm=arm, nutrunner=nut, gantry=gantry, clock=clock, closers=closers)
+        cell = Cell(
+            spec=spec,
+            arm=arm,
+            nutrunner=nut,
+            gantry=gantry,
+            clock=clock,
+            closers=closers,
+            cover_shape=twin_cover_shape(world),
+        )
         cell.extras.update(
             world=world,
             load=load,

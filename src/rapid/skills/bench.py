@@ -47,7 +47,9 @@ class RemovalTrial:
     kinematic error (`ArmErrorConfig`; 0: the arm is exactly the spec's); capture_radius_mm: the
     lateral error within which the socket seats (sets the extension's play); extension: "6in" or
     "2.5in" (taught_2.5in implies "2.5in"); servo_gain: the IBVS gain lambda; max_attempts: the
-    retry policy's attempts per part."""
+    retry policy's attempts per part. audit: record every executed motion and check it in the
+    collision model (`collisions`); split_gantry: transfers in gantry-only and arm-only phases
+    (the real cell), False coordinated (a measurement of what the split costs)."""
 
     strategy: str
     seed: int
@@ -60,6 +62,8 @@ class RemovalTrial:
     extension: str | None = None
     servo_gain: float | None = None
     max_attempts: int | None = None
+    audit: bool = True
+    split_gantry: bool = True
 
     def __post_init__(self) -> None:
         from rapid.errors import ValidationError
@@ -188,7 +192,15 @@ def removal_trial(cfg: RemovalTrial) -> dict:
             engagement=_engagement(cfg, spec),
         )
         world = cell.extras["world"]
+        cell.split_gantry = cfg.split_gantry
         absent = {k for k, p in world.ground_truth().parts.items() if p.state == PartState.MISSING}
+        arm = None
+        if cfg.audit:
+            from rapid.motion.audit import AuditingArm
+            from rapid.run.audit_bench import twin_part_geoms
+
+            parts_before = twin_part_geoms(world)
+            arm = cell.arm = AuditingArm(cell.arm)
         s = CellSession(
             spec, store, cell, operator=ScriptedOperator(), plan_id=pid, owns_store=True
         )
@@ -198,12 +210,25 @@ def removal_trial(cfg: RemovalTrial) -> dict:
             ids = ids[: cfg.max_parts] if cfg.max_parts else ids
             if strat == Strategy.TAUGHT:
                 teach_twin(s, ids, seed=seed)
+            if arm is not None:
+                arm.motions.clear()  # teaching is not part of the run
             t0 = cell.clock.now()
+            split0 = cell.clock.snapshot()
+            stats = cell.motion_stats
+            n_plans0 = len(stats.plan_s)
+            time0 = dict(stats.time_s)
+            split_s0, coord_s0 = stats.split_s, stats.coordinated_s
             if strat != Strategy.TAUGHT:
                 s.scan(step=step)
             s.run_id = store.start_run(pid, actor="bench")
             outs = s.remove_parts(ids, strat)
             sim = cell.clock.now() - t0
+            split1 = cell.clock.snapshot()
+            motion = _motion_figures(
+                s, cell, ids, split0, split1, n_plans0, time0, split_s0, coord_s0
+            )
+            if arm is not None:
+                motion.update(_audit_figures(spec, arm, cell, parts_before))
             ev = store.events(plan_id=pid)
             starts = [e.part_id for e in ev if e.kind == "part.attempt_started"]
             removed_at = {e.part_id: e.seq for e in ev if e.kind == "part.removed"}
@@ -236,7 +261,65 @@ def removal_trial(cfg: RemovalTrial) -> dict:
                 # scheduling: the same trial gave 660.97 s and 678.88 s of cover time on a
                 # loaded machine, with the same removals (docs/BENCHMARKS.md, "Campaigns")
                 "sim_s": round(sim, 3),
+                **motion,
             }
+
+
+def _motion_figures(s, cell, ids, split0, split1, n_plans0, time0, split_s0, coord_s0) -> dict:
+    """Where the run's time went (the clock's categories, the motions by purpose), the wall
+    time of motion planning (per planned motion, per fastener) and the gantry split's cost."""
+    stats = cell.motion_stats
+    plans = stats.plan_s[n_plans0:]
+    per_part = s.skills().plan_s_by_part
+    by_part = [per_part[i] for i in ids if i in per_part]
+
+    def spent(key: str) -> float:
+        return split1.get(key, 0.0) - split0.get(key, 0.0)
+
+    return {
+        "motion_s": round(spent("motion"), 3),
+        "unscrew_s": round(spent("unscrew"), 3),
+        "camera_s": round(spent("camera"), 3),
+        "motion_by_purpose_s": {
+            k: round(v - time0.get(k, 0.0), 3) for k, v in sorted(stats.time_s.items())
+        },
+        "plan_ms": [round(1000 * p, 3) for p in plans],
+        "plan_ms_per_fastener": [round(1000 * p, 3) for p in by_part],
+        "split_s": round(stats.split_s - split_s0, 3),
+        "coordinated_s": round(stats.coordinated_s - coord_s0, 3),
+    }
+
+
+def _audit_figures(spec, arm, cell, parts) -> dict:
+    """The executed motions checked in the collision model: the spec's margin, the cover as the
+    pack model has it, the fasteners as obstacles at their poses before the run (a removed one
+    stays an obstacle, which only adds counts near it)."""
+    import time
+
+    from rapid.motion.audit import audit_trajectories
+    from rapid.motion.collision import DEFAULT_MARGIN_M
+
+    t0 = time.perf_counter()
+    report = audit_trajectories(
+        spec,
+        arm.motions,
+        margin_m=DEFAULT_MARGIN_M,
+        cover=cell.cover_shape or True,
+        parts=parts,
+        parts_collide=True,
+    )
+    return {
+        "collisions": report.collisions,
+        "collision_motions": report.flagged_motions,
+        "audited_motions": report.motions,
+        "audited_samples": report.samples,
+        "allowed_samples": report.allowed_samples,
+        "allowed_near_cover": report.allowed_near_cover,
+        "collision_pairs": {
+            f"{a}-{b}": st.samples for (a, b), st in sorted(report.by_pair.items())
+        },
+        "audit_wall_s": round(time.perf_counter() - t0, 2),
+    }
 
 
 def _count(items) -> dict[str, int]:
@@ -286,7 +369,43 @@ def summarise_removal(strategy: str, res: Sequence[dict]) -> dict:
         "failure_signatures": _count(
             sig for r in res for f in r["failures"].values() for sig in f[-1:]
         ),
+        **_motion_row(res),
     }
+
+
+def _motion_row(res: Sequence[dict]) -> dict:
+    """The motion columns of a row: collisions (executed samples, 5 mm apart, in collision or
+    inside the margin; the allowed contacts counted apart), the median wall time per planned
+    motion and per fastener, the time split (means per trial [min]) and the gantry split's
+    cost against coordinated moves (mean per trial [min])."""
+    if not res or "motion_s" not in res[0]:
+        return {}
+    out: dict = {}
+    if all("collisions" in r for r in res):
+        out["collisions"] = sum(r["collisions"] for r in res)
+        out["allowed_samples"] = sum(r["allowed_samples"] for r in res)
+        out["audited_samples"] = sum(r["audited_samples"] for r in res)
+        pairs: dict[str, int] = {}
+        for r in res:
+            for k, v in r["collision_pairs"].items():
+                pairs[k] = pairs.get(k, 0) + v
+        out["collision_pairs"] = pairs
+    plans = [p for r in res for p in r["plan_ms"]]
+    per_fastener = [p for r in res for p in r["plan_ms_per_fastener"]]
+    out["plan_ms_median"] = round(statistics.median(plans), 2) if plans else None
+    out["plan_ms_per_fastener_median"] = (
+        round(statistics.median(per_fastener), 2) if per_fastener else None
+    )
+    for key in ("motion", "unscrew", "camera"):
+        out[f"{key}_min"] = round(statistics.mean(r[f"{key}_s"] for r in res) / 60, 2)
+    out["split_min"] = round(statistics.mean(r["split_s"] for r in res) / 60, 2)
+    out["coordinated_min"] = round(statistics.mean(r["coordinated_s"] for r in res) / 60, 2)
+    purposes: dict[str, float] = {}
+    for r in res:
+        for k, v in r["motion_by_purpose_s"].items():
+            purposes[k] = purposes.get(k, 0.0) + v / len(res) / 60
+    out["motion_by_purpose_min"] = {k: round(v, 2) for k, v in sorted(purposes.items())}
+    return out
 
 
 def run_bench(
@@ -350,11 +469,14 @@ def run_bench(
         "false att.",
         "dupl.",
         "truth agrees",
+        "collisions",
+        "plan ms",
+        "motion / unscrew / camera min",
     ):
         t.add_column(c)
     for r in rows:
         if not r["trials"]:
-            t.add_row(r["strategy"], "0", *["-"] * 7)
+            t.add_row(r["strategy"], "0", *["-"] * 10)
             continue
         t.add_row(
             r["strategy"],
@@ -366,6 +488,11 @@ def run_bench(
             str(r["false_attempts"]),
             str(r["duplicates"]),
             str(r["truth_agrees"]),
+            str(r.get("collisions", "-")),
+            str(r.get("plan_ms_median", "-")),
+            f"{r['motion_min']:.2f} / {r['unscrew_min']:.2f} / {r['camera_min']:.2f}"
+            if "motion_min" in r
+            else "-",
         )
     con.print(t)
     if done.failures:

@@ -1,15 +1,20 @@
 """`Cell`: the devices a session drives (arm on its gantry, nut-runner, camera) and its clock.
 
 The same object wraps the real drivers or the twin's devices (`rapid.run.twin_cell`); skills see
-only the `rapid.devices` interfaces, never the twin's world. `move_to_pose` is the one place a
-Cartesian target becomes a joint motion: envelope check, the closed-form 7-DoF IK
-(`rapid.kinematics.GantryIK`), a joint move within the spec's speed limits; its planned duration is
-added to the clock.
+only the `rapid.devices` interfaces, never the twin's world. `solve` is the one place a
+Cartesian target becomes a configuration: envelope check, the closed-form 7-DoF IK
+(`rapid.kinematics.GantryIK`), the first candidate the collision model accepts (with the task's
+approach or the servo's neighbourhood free where asked); `move_to_joints` the one place a joint
+motion is made: planned and checked (`rapid.motion.transfer.CellMotion`), in gantry-only and
+arm-only phases, timed within the joint limits, executed as trajectories; its duration is added
+to the clock and `motion_stats` keeps what planning and each kind of motion cost.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,7 +25,7 @@ from rapid.devices.interfaces import Arm, Camera, Gantry, JointTrajectory, NutRu
 from rapid.errors import UnreachableError, WorkspaceViolation
 from rapid.skills.clock import CellClock
 
-__all__ = ["Cell", "joint_move"]
+__all__ = ["Cell", "MotionStats", "joint_move"]
 
 
 def joint_move(
@@ -53,7 +58,17 @@ class Cell:
     closers: list = field(default_factory=list)
     roi_camera: Camera | None = None
     tickers: list = field(default_factory=list)
+    cover_shape: Any = None
+    """The pack model's cover for the collision checks (`rapid.cell.mjcf.CoverShape`; None: a
+    flat box at the pack's height)."""
+    cover_in_place: bool = True
+    """Whether the top cover is on the pack now (the removal skills set it from the store)."""
+    split_gantry: bool = True
+    """Transfers in gantry-only and arm-only phases (the real cell's drivers cannot move both at
+    once); False: coordinated moves (the twin can; a measurement)."""
+    motion_stats: MotionStats = field(default_factory=lambda: MotionStats())
     _ik: Any = None
+    _motions: dict = field(default_factory=dict)
 
     @property
     def simulated(self) -> bool:
@@ -104,15 +119,50 @@ class Cell:
             self._ik = GantryIK(self.spec)
         return self._ik
 
+    def motion(self):
+        """The cell's checks and transfers (`rapid.motion.transfer.CellMotion`) on the collision
+        model of the cover's state now (`cover_in_place`; the cover's shape `cover_shape`), the
+        margin `DEFAULT_MARGIN_M`, the parts not obstacles (the approach ends above the head;
+        the force-mode descent is what touches it)."""
+        key = bool(self.cover_in_place)
+        m = self._motions.get(key)
+        if m is None:
+            from rapid.motion.collision import DEFAULT_MARGIN_M, CollisionModel
+            from rapid.motion.transfer import CellMotion
+
+            cover = (self.cover_shape or True) if key else False
+            model = CollisionModel(
+                self.spec, cover=cover, margin_m=DEFAULT_MARGIN_M, parts_collide=False
+            )
+            m = self._motions[key] = CellMotion(self.spec, model, split=self.split_gantry)
+        return m
+
     def solve(
-        self, T_world_tcp: np.ndarray, q_from: np.ndarray | None = None, *, closest: bool = True
+        self,
+        T_world_tcp: np.ndarray,
+        q_from: np.ndarray | None = None,
+        *,
+        closest: bool = True,
+        approach_to: np.ndarray | None = None,
+        neighbourhood_m: float = 0.0,
     ) -> np.ndarray:
-        """The best joint solution for a TCP target in `world`; `WorkspaceViolation` outside the
-        envelope, `UnreachableError` without a solution."""
+        """The joint solution for a TCP target in `world` that the collision model accepts:
+        with `closest` the quickest to reach from `q_from` (the arm's current configuration by
+        default), else the IK's own ranking (clearance, triangle area, joint distance); with
+        `approach_to` (a contact pose) the straight approach and descent to it must be free as
+        well, with `neighbourhood_m` the TCP moved that far sideways (a servo's steps).
+        `WorkspaceViolation` outside the envelope, `UnreachableError` without such a solution."""
+        t0 = time.perf_counter()
+        try:
+            return self._solve(T_world_tcp, q_from, closest, approach_to, neighbourhood_m)
+        finally:
+            self.motion_stats.add_plan(time.perf_counter() - t0)
+
+    def _solve(self, T_world_tcp, q_from, closest, approach_to, neighbourhood_m) -> np.ndarray:
         why = self.spec.workspace.violation(np.asarray(T_world_tcp)[:3, 3])
         if why is not None:
             raise WorkspaceViolation(why)
-        q0 = self.arm.joint_positions() if q_from is None else q_from
+        q0 = self.arm.joint_positions() if q_from is None else np.asarray(q_from, dtype=float)
         res = self.ik().solve(T_world_tcp, q0)
         if not res:  # beyond the candidates' window: centre them on the target instead
             q1 = np.array(q0, dtype=float)
@@ -123,55 +173,107 @@ class Cell:
             raise UnreachableError(
                 f"no valid joint solution for the TCP at {np.round(T_world_tcp[:3, 3], 4).tolist()}"
             )
-        # the closest valid configuration keeps the arm's family: short, predictable moves
-        if not closest:
-            return res.best  # the IK's ranking (clearance, triangle area, joint distance)
-        return res.q[int(np.argmin(res.joint_distance))]
+        motion = self.motion()
+        for i in motion.order(res, q0, "time" if closest else "ik"):
+            q = res.q[i]
+            if not motion.config_ok(q):
+                continue
+            if approach_to is not None and not motion.task_ok(q, approach_to):
+                continue
+            if neighbourhood_m > 0 and not motion.neighbourhood_ok(q, neighbourhood_m):
+                continue
+            return q.copy()
+        raise UnreachableError(
+            f"no collision-free joint solution for the TCP at "
+            f"{np.round(T_world_tcp[:3, 3], 4).tolist()} ({len(res)} IK candidates)"
+        )
 
     def move_to_pose(self, T_world_tcp: np.ndarray, *, speed_scale: float = 1.0) -> float:
-        """Joint move to the TCP target; returns the planned duration [s] (added to the clock)."""
+        """Planned move to the TCP target; returns its duration [s] (added to the clock)."""
         q = self.solve(T_world_tcp)
         return self.move_to_joints(q, speed_scale=speed_scale)
 
-    def move_to_joints(self, q: np.ndarray, *, speed_scale: float = 1.0) -> float:
-        """Synchronised joint move (within the spec's limits; its duration goes to the clock).
-        When the straight joint interpolation would leave the envelope, the TCP goes up
-        `TRANSFER_LIFT_M` first, across in joint space, and down again on straight lines."""
+    def move_to_joints(
+        self, q: np.ndarray, *, speed_scale: float = 1.0, label: str = "transfer"
+    ) -> float:
+        """The planned transfer to `q` (`CellMotion.plan`: checked in the collision model,
+        gantry-only and arm-only phases where both move, each timed within the joint limits and
+        scaled by `speed_scale`), executed phase by phase as joint trajectories; returns its
+        duration [s] (added to the clock). `PlanningError` (nothing moves) without a route."""
+        if not (math.isfinite(speed_scale) and 0 < speed_scale <= 1):
+            raise WorkspaceViolation(f"speed_scale must be in (0, 1], got {speed_scale}")
         q = np.asarray(q, dtype=float)
-        traj = joint_move(self.spec, self.arm.joint_positions(), q, speed_scale)
-        try:
+        plan = self.motion().plan(self.arm.joint_positions(), q)
+        self.motion_stats.add_transfer(plan, label, speed_scale)
+        total = 0.0
+        for phase in plan.phases:
+            traj = phase.trajectory.joint_trajectory()
+            if speed_scale != 1.0:
+                traj = JointTrajectory(traj.t_s / speed_scale, traj.q)
             self.arm.execute_trajectory(traj)
-        except WorkspaceViolation:
-            return self._transfer(q, speed_scale)
-        self.clock.add(traj.duration_s, "motion")
-        return traj.duration_s
+            self.clock.add(traj.duration_s, "motion")
+            total += traj.duration_s
+        return total
 
-    TRANSFER_LIFT_M = 0.15
-
-    def _transfer(self, q: np.ndarray, speed_scale: float) -> float:
-        from rapid.kinematics.fk import fk_tcp
-
-        lift = np.array([0.0, 0.0, self.TRANSFER_LIFT_M])
-        T_now = self.arm.T_world_tcp()
-        T_goal = fk_tcp(self.spec, q)
-        up = T_now.copy()
-        up[:3, 3] = np.minimum(up[:3, 3] + lift, self.spec.workspace.max.array() - 0.01)
-        t = self.move_linear(up, self.spec.safety.max_tcp_speed_m_s * 0.5)
-        above = T_goal.copy()
-        above[:3, 3] = np.minimum(above[:3, 3] + lift, self.spec.workspace.max.array() - 0.01)
-        q_above = self.solve(above)
-        traj = joint_move(self.spec, self.arm.joint_positions(), q_above, speed_scale)
-        self.arm.execute_trajectory(traj)
-        self.clock.add(traj.duration_s, "motion")
-        t += traj.duration_s
-        t += self.move_linear(T_goal, self.spec.safety.max_tcp_speed_m_s * 0.5)
-        return t
-
-    def move_linear(self, T_world_tcp: np.ndarray, speed_m_s: float) -> float:
+    def move_linear(
+        self, T_world_tcp: np.ndarray, speed_m_s: float, label: str = "linear"
+    ) -> float:
         """Straight TCP line (gantry fixed); returns the distance / speed estimate of its time."""
         p0 = self.arm.T_world_tcp()[:3, 3]
         self.arm.move_linear(T_world_tcp, speed_m_s)
         dist = float(np.linalg.norm(np.asarray(T_world_tcp)[:3, 3] - p0))
         t = dist / speed_m_s
         self.clock.add(t, "motion")
+        self.motion_stats.add_time(label, t)
         return t
+
+
+@dataclass
+class MotionStats:
+    """What the cell's motions cost: wall time of each planned choice or transfer [s]
+    (`plan_s`), simulated time by purpose [s] (`time_s`: transfers by label, linear moves by
+    label), the transfers' split against the coordinated move (`split_s`, `coordinated_s`),
+    and how the transfers were routed (`routes`)."""
+
+    plan_s: list = field(default_factory=list)
+    time_s: dict = field(default_factory=dict)
+    split_s: float = 0.0
+    coordinated_s: float = 0.0
+    routes: dict = field(default_factory=dict)
+    log: list = field(default_factory=list)
+    """One row per transfer: (label, route, duration [s], coordinated duration [s], gantry
+    travel [m]); kept for the reports of where the time goes."""
+
+    def add_plan(self, seconds: float) -> None:
+        self.plan_s.append(float(seconds))
+
+    def add_time(self, label: str, seconds: float) -> None:
+        self.time_s[label] = self.time_s.get(label, 0.0) + float(seconds)
+
+    def add_transfer(self, plan, label: str, speed_scale: float) -> None:
+        self.add_plan(plan.plan_s)
+        self.add_time(label, plan.duration_s / speed_scale)
+        self.split_s += plan.duration_s / speed_scale
+        self.coordinated_s += plan.coordinated_s / speed_scale
+        self.routes[plan.route] = self.routes.get(plan.route, 0) + 1
+        travel = 0.0
+        if plan.phases:
+            travel = abs(float(plan.phases[-1].path[-1, 0] - plan.phases[0].path[0, 0]))
+        self.log.append(
+            (label, plan.route, plan.duration_s / speed_scale, plan.coordinated_s, travel)
+        )
+
+    def as_json(self) -> dict:
+        import statistics
+
+        return {
+            "planned": len(self.plan_s),
+            "plan_ms_median": round(1000 * statistics.median(self.plan_s), 3)
+            if self.plan_s
+            else None,
+            "plan_s_total": round(sum(self.plan_s), 4),
+            "time_s": {k: round(v, 3) for k, v in sorted(self.time_s.items())},
+            "split_s": round(self.split_s, 3),
+            "coordinated_s": round(self.coordinated_s, 3),
+            "routes": dict(sorted(self.routes.items())),
+        }

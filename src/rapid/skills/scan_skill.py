@@ -99,7 +99,7 @@ def scan(
 
     def move_to(q):
         session.control.checkpoint()
-        cell.move_to_joints(q)
+        cell.move_to_joints(q, label="scan view")
 
     res = run_scan(_Cam(), move_to, views, detector, memory=memory)
     objs = memory.query_objects(min_support=0.34)

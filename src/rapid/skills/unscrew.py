@@ -270,7 +270,7 @@ def unscrew(
                 f"{type(arm).__name__} does not declare"
             )
     events: list[str] = []
-    cell.move_linear(T_above, approach_speed_m_s)
+    cell.move_linear(T_above, approach_speed_m_s, label="approach")
     events.append("approached")
     if checkpoint is not None:
         checkpoint()
@@ -281,7 +281,9 @@ def unscrew(
     try:
         contact = wait_for_contact(arm, T_above, p, approach_speed_m_s)
     finally:
-        cell.clock.add(arm.motion_time_s - t_arm, "motion")  # the approach the arm timed itself
+        descent = arm.motion_time_s - t_arm
+        cell.clock.add(descent, "motion")  # the approach the arm timed itself
+        cell.motion_stats.add_time("force descent", descent)
         if contact is None:
             arm.stop_force_mode()
     if contact is None:
@@ -354,4 +356,4 @@ def _retract(cell: Cell, T_above: np.ndarray, retract_m: float, speed_m_s: float
     if cell.spec.workspace.violation(T[:3, 3]) is not None:
         T = T_above.copy()
         T[:3, 3] -= retract_m * T_above[:3, 2]
-    cell.move_linear(T, speed_m_s)
+    cell.move_linear(T, speed_m_s, label="retract")

@@ -106,7 +106,7 @@ def _unscrew_at(
 ) -> tuple[AttemptRecord, Evidence | None]:
     a, cell = skills.approach, skills.cell
     T_hover, q_hover = solve_task(cell, T_task, a.hover_m)
-    cell.move_to_joints(q_hover)
+    cell.move_to_joints(q_hover, label="hover")
     T_above = T_hover.copy()
     T_above[:3, 3] = T_hover[:3, 3] + (a.hover_m - a.above_m) * T_hover[:3, 2]
     on_seated = None

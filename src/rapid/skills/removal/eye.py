@@ -97,14 +97,14 @@ class Eye:
         """Move the camera over the target's estimate (or to the configuration `q` of an earlier
         view) and capture: (sighting or None, frame, q)."""
         if q is not None:
-            self.cell.move_to_joints(q)
+            self.cell.move_to_joints(q, label="check view")
             found, frame = self.look(gate_px=VIEW_GATE_PX)
             return found, frame, q
         _, q = self.view_pose(target.p_world)
-        self.cell.move_to_joints(q)
+        self.cell.move_to_joints(q, label="check view")
         found, frame = self.look(gate_px=VIEW_GATE_PX)
         if found is None and occluded(frame):
             _, q = self.view_pose(target.p_world, first=1)
-            self.cell.move_to_joints(q)
+            self.cell.move_to_joints(q, label="check view")
             found, frame = self.look(gate_px=VIEW_GATE_PX)
         return found, frame, q

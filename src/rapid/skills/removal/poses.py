@@ -24,6 +24,9 @@ __all__ = [
 ]
 
 _YAWS = (0.0, math.pi, math.pi / 2, -math.pi / 2)
+SERVO_REACH_M = 0.01
+"""How far around a view pose the servo's steps are checked free (its corrections are the
+estimate's error, a few mm) [m]."""
 
 
 def _normalise(v: np.ndarray) -> np.ndarray:
@@ -86,13 +89,16 @@ def seat_to_view(spec, standoff_m: float) -> np.ndarray:
 
 
 def solve_task(cell, T_task: np.ndarray, lift_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """A reachable yaw of the task pose lifted by `lift_m` along its z: (T, q)."""
+    """A reachable yaw of the task pose lifted by `lift_m` along its z: (T, q), the configuration
+    one from which the straight approach and the descent onto the task pose stay free."""
     err: Exception | None = None
     for yaw in _YAWS:
         T = yawed(T_task, yaw)
         T[:3, 3] = T_task[:3, 3] - lift_m * T[:3, 2]
+        T_contact = T.copy()
+        T_contact[:3, 3] = T_task[:3, 3]
         try:
-            return T, cell.solve(T)
+            return T, cell.solve(T, approach_to=T_contact)
         except (KinematicsError, WorkspaceViolation) as exc:
             err = exc
     raise err  # type: ignore[misc]
@@ -102,14 +108,14 @@ def camera_view_pose(
     cell, spec, T_seat_view: np.ndarray, p_world: np.ndarray, first: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
     """TCP pose that puts the camera's optical axis through `p_world` at the standoff (the
-    IK's best-ranked configuration, which keeps the arm out of the camera's view), trying the
-    yaws from the `first`: (T, q)."""
+    IK's best-ranked configuration the collision model accepts with the servo's steps around it,
+    which keeps the arm out of the camera's view), trying the yaws from the `first`: (T, q)."""
     T_task = task_pose(spec, p_world)
     err: Exception | None = None
     for yaw in _YAWS[first:] + _YAWS[:first]:
         T_wt = yawed(T_task, yaw) @ T_seat_view
         try:
-            return T_wt, cell.solve(T_wt, closest=False)
+            return T_wt, cell.solve(T_wt, neighbourhood_m=SERVO_REACH_M)
         except (KinematicsError, WorkspaceViolation) as exc:
             err = exc
     raise err  # type: ignore[misc]

@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rapid.errors import KinematicsError, WorkspaceViolation
+from rapid.errors import KinematicsError, PlanningError, WorkspaceViolation
 from rapid.skills.removal.eye import Eye, head_depth
 from rapid.skills.removal.params import ApproachParams
-from rapid.skills.removal.poses import plausible_depth, solve_task
+from rapid.skills.removal.poses import SERVO_REACH_M, plausible_depth, solve_task
 from rapid.skills.unscrew import UnscrewParams, wait_for_contact
 
 __all__ = [
@@ -113,8 +113,8 @@ def record_servo_reference(
         T_off = T_seat.copy()
         T_off[:3, 3] -= approach.above_m * T_seat[:3, 2]
         cell.move_linear(T_off, approach.retract_speed_m_s)
-        q_view = cell.solve(T_seat @ eye.T_seat_view, closest=False)
-        cell.move_to_joints(q_view)
+        q_view = cell.solve(T_seat @ eye.T_seat_view, neighbourhood_m=SERVO_REACH_M)
+        cell.move_to_joints(q_view, label="reference view")
         found, frame = eye.look()
         if found is not None:
             Z = head_depth(frame, found)
@@ -124,10 +124,10 @@ def record_servo_reference(
                 Z = plausible_depth(Z, frame.T_world_camera, x, y, float(T_seat[2, 3]))
                 ref = ServoReference(np.array([x * Z, y * Z, Z]), part_id, T_seat, lateral)
                 on_recorded(ref)
-    except (KinematicsError, WorkspaceViolation):
+    except (KinematicsError, WorkspaceViolation, PlanningError):
         ref = None
     _, q_hover = solve_task(cell, T_seat, approach.hover_m)
-    cell.move_to_joints(q_hover)
+    cell.move_to_joints(q_hover, label="hover")
     T_above = T_seat.copy()
     T_above[:3, 3] -= approach.above_m * T_seat[:3, 2]
     cell.move_linear(T_above, approach.approach_speed_m_s)

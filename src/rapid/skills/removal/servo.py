@@ -52,14 +52,14 @@ def visual_servo(
     s_star = np.zeros(2) if ref is None else ref.s_star
     z_head = float(target.p_world[2])
     _, q = eye.view_pose(target.p_world)
-    cell.move_to_joints(q)
+    cell.move_to_joints(q, label="servo view")
     p_head = None
     for it in range(sp.max_iterations):
         checkpoint()
         found, frame = eye.look()
         if found is None and it == 0:  # occluded or out of view: look from the other side
             _, q = eye.view_pose(target.p_world, first=1)
-            cell.move_to_joints(q)
+            cell.move_to_joints(q, label="servo view")
             found, frame = eye.look()
         if found is None:
             return ServoResult(False, None, f"target lost at iteration {it}")
@@ -109,5 +109,5 @@ def visual_servo(
         v_cam = -sp.gain * (np.linalg.pinv(L) @ e)
         T = cell.arm.T_world_tcp()
         T[:3, 3] += T_wc[:3, :3] @ v_cam
-        cell.move_linear(T, 0.1)
+        cell.move_linear(T, 0.1, label="servo step")
     return ServoResult(True, p_head, "iteration cap")

@@ -1,0 +1,375 @@
+"""The cell's own motions, checked and planned: configuration choices and transfers.
+
+`CellMotion(spec, model)` is what the skills' cell (`rapid.skills.cell.Cell`) moves by:
+
+- `config_ok(q)` / `segment_ok(qa, qb)` / `path_ok(path)`: the collision model (its margin,
+  cover, parts) and the workspace envelope, sampled so that no robot point moves more than the
+  model's resolution between samples (`CollisionModel.segment_samples` with the local lever arms).
+  One contact inside the margin is accepted, at a configuration and along a segment: the socket
+  within the margin of the cover without touching it (signed distance >= 0), which is where a
+  socket resting on a fastener head (4 mm tall, the margin 5 mm) or taught on one stands.
+- `order(res, q_from, how)`: the IK's candidates in the order the cell tries them: by the
+  estimated duration of the transfer from `q_from` (`"time"`, gantry and arm phases in sequence
+  where the move is split) or by the IK's own ranking (`"ik"`, the view poses: the same rule on
+  every fastener, so the servo's reference view and the later views share the arm's family).
+- `task_ok(q_hover, T_contact)`: a task configuration the whole task is free from: the hover
+  configuration, the straight approach down to the contact pose (the linear move, then the
+  force-mode descent; IK every 5 mm, gantry fixed, no branch jump) and the contact itself.
+- `neighbourhood_ok(q, reach_m)`: the configuration and the TCP moved by `reach_m` along the
+  world's x and y (the servo's steps around a view pose) all free.
+- `plan(q0, q1) -> TransferPlan`: the transfer between two configurations. The real gantry is
+  commanded point to point and the UR driver refuses a segment that moves the gantry and the arm
+  together (`rapid.devices.ur16e`), so with `split=True` a transfer that moves both is planned as
+  a gantry-only phase and arm-only phases, the arm held in a posture free along the whole travel:
+  the gantry first (the arm in its start posture, the TCP at the retract height), else the arm
+  first (its goal posture), else the TCP lifted 0.1 / 0.2 / 0.3 m first, else the arm in its
+  home posture. An arm-only phase whose straight joint segment is blocked goes up and over (the
+  TCP lifted above both ends by the same heights, across, down), and only then is planned by
+  RRT-Connect with the gantry pinned. A phase of one segment is timed rest-to-rest
+  (time-optimal); through via points TOPP-RA blends them where its samples check, else
+  rest-to-rest at each vertex (`rapid.motion.timing`), always within the joint speed and
+  acceleration limits.
+  `TransferPlan.coordinated_s` is what the direct coordinated move (both together) would take,
+  the cost of the split being the difference.
+
+Units: m, rad, s. `q = [gantry_m, j1..j6]`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from rapid.cell.spec import CellSpec
+from rapid.errors import PlanningError
+from rapid.kinematics.fk import fk_tcp
+from rapid.kinematics.gantry import GantryIK, IKResult, IKWeights
+from rapid.motion.collision import CollisionModel
+from rapid.motion.timing import Trajectory, time_parameterize
+from rapid.motion.validity import StateValidity
+
+__all__ = ["CellMotion", "Phase", "TransferPlan", "move_duration_s"]
+
+_BRANCH_JUMP_RAD = 0.2
+VIA_LIFTS_M = (0.10, 0.20, 0.30)
+"""How far up the TCP goes, in turn, to pass over what blocks a straight joint move [m]."""
+_STILL = 1e-9
+
+
+def move_duration_s(spec: CellSpec, dq: np.ndarray) -> np.ndarray:
+    """Duration [s] of the time-optimal synchronised rest-to-rest move(s) `dq (..., 7)` within
+    `spec.qd_max` / `spec.qdd_max` (the profile `time_parameterize(method="trapezoid")` gives)."""
+    a = np.abs(np.asarray(dq, dtype=float))
+    with np.errstate(divide="ignore"):
+        sd = np.min(np.where(a > 0, spec.qd_max / a, np.inf), axis=-1)
+        sdd = np.min(np.where(a > 0, spec.qdd_max / a, np.inf), axis=-1)
+    moving = np.isfinite(sd)
+    sd, sdd = np.where(moving, sd, 1.0), np.where(moving, sdd, 1.0)
+    tri = sd**2 / sdd >= 1.0
+    T = np.where(tri, 2.0 * np.sqrt(1.0 / sdd), 1.0 / sd + sd / sdd)
+    return np.where(moving, T, 0.0)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One executed piece of a transfer: `kind` "gantry" (joint 0 only), "arm" (joints 1-6
+    only) or "joint" (both, unsplit); the checked path `(N, 7)`; its timed trajectory."""
+
+    kind: str
+    path: np.ndarray
+    trajectory: Trajectory
+
+    @property
+    def duration_s(self) -> float:
+        return self.trajectory.duration_s
+
+
+@dataclass(frozen=True)
+class TransferPlan:
+    """A planned transfer: its phases in order, the wall time of planning [s], the duration of
+    the direct coordinated move [s], whether RRT-Connect was needed, and how (`route`:
+    "direct", "gantry first", "arm first", "via home", with "+rrt" where it searched)."""
+
+    phases: tuple[Phase, ...]
+    plan_s: float
+    coordinated_s: float
+    route: str
+
+    @property
+    def duration_s(self) -> float:
+        return float(sum(p.duration_s for p in self.phases))
+
+
+class CellMotion:
+    """Checks, choices and transfers on a collision model (see the module docstring).
+
+    Args:
+        spec: the cell.
+        model: the collision model (its margin and cover; parts usually not obstacles: the
+            approach ends at the head, the force-mode descent is what touches it).
+        split: plan gantry-only and arm-only phases (the real cell); False: coordinated moves.
+        rrt_timeout_s: budget of one arm-only RRT-Connect search [s].
+        approach_step_m: spacing of the approach line's IK waypoints [m].
+    """
+
+    def __init__(
+        self,
+        spec: CellSpec,
+        model: CollisionModel,
+        *,
+        split: bool = True,
+        rrt_timeout_s: float = 2.0,
+        approach_step_m: float = 0.005,
+    ) -> None:
+        self.spec = spec
+        self.model = model
+        self.split = bool(split)
+        self.rrt_timeout_s = float(rrt_timeout_s)
+        self.approach_step_m = float(approach_step_m)
+        self.validity = StateValidity(model)
+        self._ws_lo = spec.workspace.min.array()
+        self._ws_hi = spec.workspace.max.array()
+        self._line_ik = GantryIK(
+            spec, weights=IKWeights(proximity=0.0, area=0.0), gantry_offsets_m=(0.0,)
+        )
+        names = [model.geom_name(i) for i in range(model.model.ngeom)]
+        self._cover_geoms = {n for n in names if n.startswith("battery_cover")}
+
+    # ---- checks --------------------------------------------------------------------------------
+    def _accepted(self, q: np.ndarray) -> bool:
+        """The configuration loaded in the model: free, or only the socket within the margin of
+        the cover without touching it."""
+        d = self.model.data
+        import mujoco
+
+        mujoco.mj_collision(self.model.model, d)
+        if d.ncon == 0:
+            return True
+        for c in d.contact[: d.ncon]:
+            g1, g2 = self.model.geom_name(c.geom1), self.model.geom_name(c.geom2)
+            pair = {g1, g2}
+            if (
+                c.dist < 0
+                or "tool_socket" not in pair
+                or not (pair - {"tool_socket"}) <= (self._cover_geoms)
+            ):
+                return False
+        return True
+
+    def _state_ok(self, q: np.ndarray, inset: float) -> bool:
+        p = self.model.tcp_position(q)
+        if np.any(p < self._ws_lo + inset) or np.any(p > self._ws_hi - inset):
+            return False
+        return self._accepted(q)
+
+    def config_ok(self, q: np.ndarray) -> bool:
+        """Inside the joint limits and the envelope, free (or the socket only near the cover)."""
+        q = np.asarray(q, dtype=float)
+        if np.any(q < self.spec.q_lower - 1e-9) or np.any(q > self.spec.q_upper + 1e-9):
+            return False
+        return self._state_ok(q, 0.0)
+
+    def segment_ok(self, qa: np.ndarray, qb: np.ndarray, *, ends: bool = True) -> bool:
+        """Every sample of the straight joint segment (ends included when `ends`)."""
+        qa, qb = np.asarray(qa, dtype=float), np.asarray(qb, dtype=float)
+        if ends and not (self.config_ok(qa) and self.config_ok(qb)):
+            return False
+        local = self.model.local_lever_arms(qa)
+        inset = 0.5 * self.model.resolution_m
+        for q in self.model.segment_samples(qa, qb, local=local):
+            if not self._state_ok(q, inset):
+                return False
+        return True
+
+    def path_ok(self, path: np.ndarray) -> bool:
+        path = np.asarray(path, dtype=float)
+        if not all(self.config_ok(q) for q in path):
+            return False
+        return all(self.segment_ok(path[i], path[i + 1], ends=False) for i in range(len(path) - 1))
+
+    # ---- choices -------------------------------------------------------------------------------
+    def transfer_estimate_s(self, q_from: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """Estimated duration [s] of the transfer from `q_from` to each of `Q (n, 7)`: split
+        into the gantry's and the arm's moves in sequence (or coordinated, `split=False`)."""
+        dq = np.asarray(Q, dtype=float) - np.asarray(q_from, dtype=float)
+        if not self.split:
+            return move_duration_s(self.spec, dq)
+        g, arm = dq.copy(), dq.copy()
+        g[:, 1:] = 0.0
+        arm[:, 0] = 0.0
+        return move_duration_s(self.spec, g) + move_duration_s(self.spec, arm)
+
+    def order(
+        self, res: IKResult, q_from: np.ndarray, how: Literal["time", "ik"] = "time"
+    ) -> np.ndarray:
+        """Indices of `res`'s candidates in the order to try them."""
+        if how == "ik":
+            return np.arange(len(res))
+        return np.argsort(self.transfer_estimate_s(q_from, res.q), kind="stable")
+
+    def line_path(self, q0: np.ndarray, T_goal: np.ndarray) -> np.ndarray | None:
+        """The joint path `(N, 7)` of the TCP's straight line from `q0` to `T_goal`'s position
+        (orientation kept; gantry fixed; IK every `approach_step_m`), None where it is lost."""
+        T0 = fk_tcp(self.spec, q0)
+        p0, p1 = T0[:3, 3], np.asarray(T_goal, dtype=float)[:3, 3]
+        n = max(1, math.ceil(float(np.linalg.norm(p1 - p0)) / self.approach_step_m))
+        path = np.empty((n + 1, 7))
+        path[0] = q0
+        T = T0.copy()
+        for i in range(1, n + 1):
+            T[:3, 3] = p0 + (i / n) * (p1 - p0)
+            best = self._line_ik.solve(T, path[i - 1]).best
+            if best is None or np.max(np.abs(best[1:] - path[i - 1, 1:])) > _BRANCH_JUMP_RAD:
+                return None
+            path[i] = best
+        return path
+
+    def task_ok(self, q_hover: np.ndarray, T_contact: np.ndarray) -> bool:
+        """The task from `q_hover` stays free: the line down to the contact pose and the contact
+        (the socket on the head: near the cover is accepted there, see the module docstring)."""
+        path = self.line_path(q_hover, T_contact)
+        return path is not None and self.path_ok(path)
+
+    def neighbourhood_ok(self, q: np.ndarray, reach_m: float) -> bool:
+        """`q` and the TCP moved by `reach_m` along the world's +-x and +-y (gantry fixed)."""
+        T0 = fk_tcp(self.spec, q)
+        for axis in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)):
+            T = T0.copy()
+            T[:3, 3] += reach_m * np.asarray(axis, dtype=float)
+            best = self._line_ik.solve(T, q).best
+            if best is None or np.max(np.abs(best[1:] - q[1:])) > _BRANCH_JUMP_RAD:
+                return False
+            if not self.segment_ok(q, best):
+                return False
+        return True
+
+    # ---- transfers -----------------------------------------------------------------------------
+    def _timed(self, kind: str, path: np.ndarray) -> Phase:
+        """A phase timed within the limits: one segment rest-to-rest (time-optimal there); a path
+        through via points blended by TOPP-RA when its samples check, else rest-to-rest at each
+        vertex (exact: its samples lie on the checked path)."""
+        if len(path) > 2:
+            traj = time_parameterize(self.spec, path, method="toppra")
+            if traj.method.startswith("toppra") and self.path_ok(traj.q):
+                return Phase(kind, path, traj)
+        return Phase(kind, path, time_parameterize(self.spec, path, method="trapezoid"))
+
+    def lifted(self, q: np.ndarray, lift_m: float) -> np.ndarray | None:
+        """`q` with the TCP `lift_m` higher (world z; orientation and gantry kept; the same
+        branch), or None."""
+        T = fk_tcp(self.spec, q)
+        T[2, 3] = min(T[2, 3] + lift_m, self._ws_hi[2] - 0.01)
+        best = self._line_ik.solve(T, q).best
+        if best is None or np.max(np.abs(best[1:] - q[1:])) > 4 * _BRANCH_JUMP_RAD:
+            return None
+        return best
+
+    def _arm_path(self, qa: np.ndarray, qb: np.ndarray, pinned: bool) -> tuple[np.ndarray, bool]:
+        """A checked path qa -> qb (the gantry pinned at qa's when `pinned`) and whether it
+        needed a search: the straight joint segment, else up and over (the TCP lifted above
+        both ends, across, down), else RRT-Connect."""
+        if self.segment_ok(qa, qb):
+            return np.stack([qa, qb]), False
+        if not (self.config_ok(qa) and self.config_ok(qb)):
+            raise PlanningError("transfer: its start or goal is not free")
+        for lift in VIA_LIFTS_M:
+            up_a, up_b = self.lifted(qa, lift), self.lifted(qb, lift)
+            if up_a is None or up_b is None:
+                continue
+            path = np.stack([qa, up_a, up_b, qb])
+            if pinned:
+                path[:, 0] = qa[0]
+            if self.path_ok(path):
+                return path, False
+        from rapid.motion.rrt import rrt_connect
+
+        lower, upper = self.spec.q_lower.copy(), self.spec.q_upper.copy()
+        if pinned:
+            lower[0], upper[0] = qa[0] - 1e-7, qa[0] + 1e-7
+        path = rrt_connect(
+            self.validity,
+            qa,
+            qb,
+            timeout_s=self.rrt_timeout_s,
+            lower=lower,
+            upper=upper,
+            direct=False,
+        )
+        if pinned:
+            path[:, 0] = qa[0]
+        path[0], path[-1] = qa, qb
+        if not self.path_ok(path):
+            raise PlanningError("transfer: the searched path does not check")
+        return path, True
+
+    def plan(self, q0: np.ndarray, q1: np.ndarray) -> TransferPlan:
+        """The transfer q0 -> q1 (see the module docstring). `PlanningError` when no route."""
+        t0 = time.perf_counter()
+        q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+        coordinated = float(move_duration_s(self.spec, q1 - q0))
+        dg = abs(q1[0] - q0[0]) > _STILL
+        darm = bool(np.any(np.abs(q1[1:] - q0[1:]) > _STILL))
+        if not (dg or darm):
+            return TransferPlan((), time.perf_counter() - t0, 0.0, "none")
+        if not self.split or not dg or not darm:
+            kind = "joint" if (dg and darm) else ("gantry" if dg else "arm")
+            if kind == "gantry":
+                if not self.segment_ok(q0, q1):
+                    raise PlanningError("transfer: the gantry's travel is blocked")
+                path, searched = np.stack([q0, q1]), False
+            else:
+                path, searched = self._arm_path(q0, q1, pinned=kind == "arm")
+            route = "direct" + ("+rrt" if searched else "")
+            return TransferPlan(
+                (self._timed(kind, path),), time.perf_counter() - t0, coordinated, route
+            )
+        last: Exception | None = None
+        home = self.spec.q_home()
+        routes: list[tuple[str, np.ndarray | None]] = [
+            ("gantry first", q0[1:]),
+            ("arm first", q1[1:]),
+        ]
+        for lift in VIA_LIFTS_M:
+            up = self.lifted(q0, lift)
+            routes.append((f"gantry lifted {lift:g}", None if up is None else up[1:]))
+        routes.append(("via home", home[1:]))
+        for route, posture in routes:
+            if posture is None:
+                continue
+            try:
+                phases, searched = self._split(q0, q1, posture)
+            except PlanningError as exc:
+                last = exc
+                continue
+            return TransferPlan(
+                tuple(phases),
+                time.perf_counter() - t0,
+                coordinated,
+                route + ("+rrt" if searched else ""),
+            )
+        raise PlanningError(f"transfer: no gantry-only / arm-only route ({last})")
+
+    def _split(
+        self, q0: np.ndarray, q1: np.ndarray, posture: np.ndarray
+    ) -> tuple[list[Phase], bool]:
+        """Arm to `posture` at the start's gantry, gantry travel, arm to the goal."""
+        qa = np.concatenate([[q0[0]], posture])
+        qb = np.concatenate([[q1[0]], posture])
+        if not self.segment_ok(qa, qb):
+            raise PlanningError("the gantry's travel is blocked in that posture")
+        phases: list[Phase] = []
+        searched = False
+        if np.any(np.abs(qa - q0) > _STILL):
+            path, s = self._arm_path(q0, qa, pinned=True)
+            phases.append(self._timed("arm", path))
+            searched |= s
+        phases.append(self._timed("gantry", np.stack([qa, qb])))
+        if np.any(np.abs(q1 - qb) > _STILL):
+            path, s = self._arm_path(qb, q1, pinned=True)
+            phases.append(self._timed("arm", path))
+            searched |= s
+        return phases, searched
