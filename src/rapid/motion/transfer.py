@@ -23,9 +23,10 @@
   a gantry-only phase and arm-only phases, the arm held in a posture free along the whole travel:
   the gantry first (the arm in its start posture, the TCP at the retract height), else the arm
   first (its goal posture), else the TCP lifted 0.1 / 0.2 / 0.3 m first, else the arm in its
-  home posture. An arm-only phase whose straight joint segment is blocked goes up and over (the
-  TCP lifted above both ends by the same heights, across, down), and only then is planned by
-  RRT-Connect with the gantry pinned. A phase of one segment is timed rest-to-rest
+  home posture. An arm-only phase whose straight joint segment is blocked takes a detour: the
+  wrist joints first, or the shoulder and elbow first, or up and over (the TCP lifted above both
+  ends by the same heights, across, down); only then is it planned by RRT-Connect with the gantry
+  pinned (random, on a wall-clock budget: the one part of a run that is not reproducible). A phase of one segment is timed rest-to-rest
   (time-optimal); through via points TOPP-RA blends them where its samples check, else
   rest-to-rest at each vertex (`rapid.motion.timing`), always within the joint speed and
   acceleration limits.
@@ -268,19 +269,27 @@ class CellMotion:
             return None
         return best
 
+    def _via_paths(self, qa: np.ndarray, qb: np.ndarray):
+        """Deterministic detours, in turn: the wrist first then the shoulder and elbow, the
+        reverse, then up and over at each of `VIA_LIFTS_M`."""
+        wrist_first = np.concatenate([qa[:4], qb[4:]])
+        yield np.stack([qa, wrist_first, qb])
+        arm_first = np.concatenate([qb[:4], qa[4:]])
+        yield np.stack([qa, arm_first, qb])
+        for lift in VIA_LIFTS_M:
+            up_a, up_b = self.lifted(qa, lift), self.lifted(qb, lift)
+            if up_a is not None and up_b is not None:
+                yield np.stack([qa, up_a, up_b, qb])
+
     def _arm_path(self, qa: np.ndarray, qb: np.ndarray, pinned: bool) -> tuple[np.ndarray, bool]:
         """A checked path qa -> qb (the gantry pinned at qa's when `pinned`) and whether it
-        needed a search: the straight joint segment, else up and over (the TCP lifted above
-        both ends, across, down), else RRT-Connect."""
+        needed a search: the straight joint segment, else a detour (`_via_paths`), else
+        RRT-Connect."""
         if self.segment_ok(qa, qb):
             return np.stack([qa, qb]), False
         if not (self.config_ok(qa) and self.config_ok(qb)):
             raise PlanningError("transfer: its start or goal is not free")
-        for lift in VIA_LIFTS_M:
-            up_a, up_b = self.lifted(qa, lift), self.lifted(qb, lift)
-            if up_a is None or up_b is None:
-                continue
-            path = np.stack([qa, up_a, up_b, qb])
+        for path in self._via_paths(qa, qb):
             if pinned:
                 path[:, 0] = qa[0]
             if self.path_ok(path):

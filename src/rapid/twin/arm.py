@@ -44,6 +44,9 @@ from rapid.twin.world import World
 
 __all__ = ["TwinArm", "trapezoid_trajectory", "SOCKET_FACE_RADIUS_M"]
 
+_SETTLE_MAX_STEP_RAD = 0.2
+"""Largest joint step one force-mode settle may take (beyond it the IK jumped branch)."""
+
 SOCKET_FACE_RADIUS_M = 0.005
 """Radius at which the socket's face meets what is under it (the force-mode contact) [m]."""
 
@@ -331,8 +334,15 @@ class TwinArm(Arm):
             along = min(max(along, -self.force_travel_m), self.force_travel_m)
             target = T.copy()
             target[:3, 3] = origin[:3, 3] + along * origin[:3, 2]
-            q = self._solver().solve(target, self.world.q).best
-            if q is not None and self.spec.within_limits(q):
+            q_now = self.world.q
+            q = self._solver().solve(target, q_now).best
+            # a real arm in force mode moves continuously: never onto another IK branch (where
+            # the current one leaves the IK's valid set the socket stays where it is)
+            if (
+                q is not None
+                and self.spec.within_limits(q)
+                and float(np.max(np.abs(q[1:] - q_now[1:]))) <= _SETTLE_MAX_STEP_RAD
+            ):
                 self.world.set_q(q)
 
     def _comply_laterally(self) -> float:
