@@ -45,6 +45,7 @@ from typing import Literal
 
 import numpy as np
 
+from rapid.cell.mjcf import CoverShape
 from rapid.cell.spec import CellSpec
 from rapid.errors import PlanningError
 from rapid.kinematics.fk import fk_tcp
@@ -112,9 +113,12 @@ class CellMotion:
         spec: the cell.
         model: the collision model (its margin and cover; parts usually not obstacles: the
             approach ends at the head, the force-mode descent is what touches it).
+        cover: the model's cover (for the search model, `search_margin_m`).
         split: plan gantry-only and arm-only phases (the real cell); False: coordinated moves.
         rrt_timeout_s: budget of one arm-only RRT-Connect search [s].
         approach_step_m: spacing of the approach line's IK waypoints [m].
+        search_margin_m: the margin RRT-Connect searches with (its paths then keep clear of what
+            the model does not hold, such as fastener heads standing on the cover) [m].
     """
 
     def __init__(
@@ -122,16 +126,21 @@ class CellMotion:
         spec: CellSpec,
         model: CollisionModel,
         *,
+        cover: bool | CoverShape = True,
         split: bool = True,
         rrt_timeout_s: float = 2.0,
         approach_step_m: float = 0.005,
+        search_margin_m: float = 0.015,
     ) -> None:
         self.spec = spec
         self.model = model
+        self._cover = cover
         self.split = bool(split)
         self.rrt_timeout_s = float(rrt_timeout_s)
         self.approach_step_m = float(approach_step_m)
         self.validity = StateValidity(model)
+        self.search_margin_m = float(search_margin_m)
+        self._search_validity: StateValidity | None = None
         self._ws_lo = spec.workspace.min.array()
         self._ws_hi = spec.workspace.max.array()
         self._line_ik = GantryIK(
@@ -300,7 +309,7 @@ class CellMotion:
         if pinned:
             lower[0], upper[0] = qa[0] - 1e-7, qa[0] + 1e-7
         path = rrt_connect(
-            self.validity,
+            self._searching(qa, qb),
             qa,
             qb,
             timeout_s=self.rrt_timeout_s,
@@ -314,6 +323,21 @@ class CellMotion:
         if not self.path_ok(path):
             raise PlanningError("transfer: the searched path does not check")
         return path, True
+
+    def _searching(self, qa: np.ndarray, qb: np.ndarray) -> StateValidity:
+        """The validity RRT-Connect searches with: the model at `search_margin_m` where both
+        ends are valid in it, else the model's own."""
+        if self._search_validity is None:
+            wide = CollisionModel(
+                self.spec,
+                cover=self._cover,
+                margin_m=self.search_margin_m,
+                resolution_m=self.model.resolution_m,
+                parts_collide=False,
+            )
+            self._search_validity = StateValidity(wide)
+        v = self._search_validity
+        return v if v.state_ok(qa) and v.state_ok(qb) else self.validity
 
     def plan(self, q0: np.ndarray, q1: np.ndarray) -> TransferPlan:
         """The transfer q0 -> q1 (see the module docstring). `PlanningError` when no route."""

@@ -134,7 +134,9 @@ class Cell:
             model = CollisionModel(
                 self.spec, cover=cover, margin_m=DEFAULT_MARGIN_M, parts_collide=False
             )
-            m = self._motions[key] = CellMotion(self.spec, model, split=self.split_gantry)
+            m = self._motions[key] = CellMotion(
+                self.spec, model, cover=cover, split=self.split_gantry
+            )
         return m
 
     def solve(

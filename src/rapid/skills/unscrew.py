@@ -242,6 +242,7 @@ def unscrew(
     params: UnscrewParams | None = None,
     force_n: float | None = None,
     approach_speed_m_s: float = 0.10,
+    descent_speed_m_s: float | None = None,
     retract_m: float = 0.05,
     retract_speed_m_s: float = 0.25,
     checkpoint: Callable[[], None] | None = None,
@@ -250,7 +251,9 @@ def unscrew(
     """Back a fastener out with the arm in force mode (see the module docstring).
 
     T_world_above: the TCP's approach pose above the fastener (z into it) in `world`; force_n:
-    the down-force (default `spec.safety.contact_force_n`); retract_m: how far the TCP backs off
+    the down-force (default `spec.safety.contact_force_n`); approach_speed_m_s: the straight line
+    to the approach pose; descent_speed_m_s: the force-mode descent's speed the wait for contact
+    allows for (None: the approach's); retract_m: how far the TCP backs off
     along its z at the end (from the approach pose instead when that would leave the envelope);
     checkpoint: called once the approach pose is reached (the run control's pause / stop);
     on_seated: called once, the motor stopped, when the socket first seats (it must leave the
@@ -279,7 +282,7 @@ def unscrew(
     events.append(f"force mode {force:g} N")
     contact = None
     try:
-        contact = wait_for_contact(arm, T_above, p, approach_speed_m_s)
+        contact = wait_for_contact(arm, T_above, p, descent_speed_m_s or approach_speed_m_s)
     finally:
         descent = arm.motion_time_s - t_arm
         cell.clock.add(descent, "motion")  # the approach the arm timed itself

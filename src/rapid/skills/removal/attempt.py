@@ -128,6 +128,7 @@ def _unscrew_at(
         params=skills.unscrew_params,
         force_n=skills.spec.safety.contact_force_n,
         approach_speed_m_s=a.approach_speed_m_s,
+        descent_speed_m_s=a.descent_speed_m_s,
         retract_m=a.hover_m,
         retract_speed_m_s=a.retract_speed_m_s,
         checkpoint=skills.checkpoint,

@@ -134,7 +134,7 @@ def record_servo_reference(
     t_arm = arm.motion_time_s
     arm.start_force_mode(spec.safety.contact_force_n)
     try:
-        wait_for_contact(arm, T_above, unscrew_params, approach.approach_speed_m_s)
+        wait_for_contact(arm, T_above, unscrew_params, approach.descent_speed_m_s)
     finally:
         cell.clock.add(arm.motion_time_s - t_arm, "motion")
     return ref
