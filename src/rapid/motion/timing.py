@@ -36,7 +36,7 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.errors import PlanningError
 
-__all__ = ["Trajectory", "time_parameterize", "limit_ratios", "DEFAULT_DT_S"]
+__all__ = ["Trajectory", "time_parameterize", "rest_to_rest", "limit_ratios", "DEFAULT_DT_S"]
 
 DEFAULT_DT_S = 0.01
 """Output sample period [s]."""
@@ -243,6 +243,24 @@ def _sample(fn, duration: float, k: float, dt_s: float):
         t = t[np.concatenate([[True], np.diff(t) > 1e-6])]
     q, qd, qdd = fn(t / k)
     return t, q, qd / k, qdd / (k * k)
+
+
+def rest_to_rest(spec: CellSpec, path: np.ndarray, dt_s: float = DEFAULT_DT_S) -> Trajectory:
+    """`time_parameterize(method="trapezoid")` without its verification pass: the synchronised
+    time-optimal trapezoid along each segment of a path inside the joint limits is within
+    `spec.qd_max` / `spec.qdd_max` by construction (aimed just under them), its samples lie on
+    the path. For the cell's transfers, timed on every move (`rapid.motion.transfer`)."""
+    path = np.asarray(path, dtype=float)
+    moving = np.concatenate([[True], np.any(np.abs(np.diff(path, axis=0)) > 1e-12, axis=1)])
+    path = path[moving]
+    if len(path) == 1:
+        zero = np.zeros((1, 7))
+        return Trajectory(np.zeros(1), path.copy(), zero, zero.copy(), "none")
+    seg = _Segments(path, spec.qd_max, spec.qdd_max)
+    t, q, qd, qdd = _sample(seg, seg.duration, 1.0, dt_s)
+    q[0], q[-1] = path[0], path[-1]
+    qd[0] = qd[-1] = 0.0
+    return Trajectory(t, q, qd, qdd, "trapezoid")
 
 
 def time_parameterize(

@@ -43,6 +43,7 @@ import time
 from dataclasses import dataclass
 from typing import Literal
 
+import mujoco
 import numpy as np
 
 from rapid.cell.mjcf import CoverShape
@@ -50,8 +51,8 @@ from rapid.cell.spec import CellSpec
 from rapid.errors import PlanningError
 from rapid.kinematics.fk import fk_tcp
 from rapid.kinematics.gantry import GantryIK, IKResult, IKWeights
-from rapid.motion.collision import CollisionModel
-from rapid.motion.timing import Trajectory, time_parameterize
+from rapid.motion.collision import CollisionModel, bisection_order
+from rapid.motion.timing import Trajectory, rest_to_rest, time_parameterize
 from rapid.motion.validity import StateValidity
 
 __all__ = ["CellMotion", "Phase", "TransferPlan", "move_duration_s"]
@@ -143,6 +144,8 @@ class CellMotion:
         self._search_validity: StateValidity | None = None
         self._ws_lo = spec.workspace.min.array()
         self._ws_hi = spec.workspace.max.array()
+        self._lo, self._hi = self._ws_lo.tolist(), self._ws_hi.tolist()
+        self._tcp = model.model.body("tcp").id
         self._line_ik = GantryIK(
             spec, weights=IKWeights(proximity=0.0, area=0.0), gantry_offsets_m=(0.0,)
         )
@@ -150,12 +153,10 @@ class CellMotion:
         self._cover_geoms = {n for n in names if n.startswith("battery_cover")}
 
     # ---- checks --------------------------------------------------------------------------------
-    def _accepted(self, q: np.ndarray) -> bool:
+    def _accepted(self) -> bool:
         """The configuration loaded in the model: free, or only the socket within the margin of
         the cover without touching it."""
         d = self.model.data
-        import mujoco
-
         mujoco.mj_collision(self.model.model, d)
         if d.ncon == 0:
             return True
@@ -171,14 +172,26 @@ class CellMotion:
         return True
 
     def _state_ok(self, q: np.ndarray, inset: float) -> bool:
-        p = self.model.tcp_position(q)
-        if np.any(p < self._ws_lo + inset) or np.any(p > self._ws_hi - inset):
+        """`q` (finite, (7,)) inside the envelope shrunk by `inset` and accepted (one kinematics
+        pass straight on the model's data: this is the planner's inner loop)."""
+        m, d = self.model.model, self.model.data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        x, y, z = d.xpos[self._tcp].tolist()
+        lo, hi = self._lo, self._hi
+        if not (
+            lo[0] + inset <= x <= hi[0] - inset
+            and lo[1] + inset <= y <= hi[1] - inset
+            and lo[2] + inset <= z <= hi[2] - inset
+        ):
             return False
-        return self._accepted(q)
+        return self._accepted()
 
     def config_ok(self, q: np.ndarray) -> bool:
         """Inside the joint limits and the envelope, free (or the socket only near the cover)."""
         q = np.asarray(q, dtype=float)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            return False
         if np.any(q < self.spec.q_lower - 1e-9) or np.any(q > self.spec.q_upper + 1e-9):
             return False
         return self._state_ok(q, 0.0)
@@ -188,12 +201,24 @@ class CellMotion:
         qa, qb = np.asarray(qa, dtype=float), np.asarray(qb, dtype=float)
         if ends and not (self.config_ok(qa) and self.config_ok(qb)):
             return False
-        local = self.model.local_lever_arms(qa)
+        n = self._steps(qa, qb)
+        if n <= 1:
+            return True
         inset = 0.5 * self.model.resolution_m
-        for q in self.model.segment_samples(qa, qb, local=local):
-            if not self._state_ok(q, inset):
-                return False
-        return True
+        dq = qb - qa
+        return all(self._state_ok(qa + (k / n) * dq, inset) for k in bisection_order(n))
+
+    def _steps(self, qa: np.ndarray, qb: np.ndarray) -> int:
+        """Sub-intervals of qa -> qb that keep every robot point within the model's resolution
+        of a sample (`CollisionModel.sweep_bound`): the global lever arms first (no kinematics),
+        the local ones at qa where the global bound needs more than one step."""
+        model = self.model
+        dq = qb - qa
+        n = math.ceil(float(model.sweep_bound(dq)) / model.resolution_m)
+        if n <= 1:
+            return 1
+        local = model.local_lever_arms(qa)
+        return max(1, min(n, math.ceil(float(model.sweep_bound(dq, local)) / model.resolution_m)))
 
     def path_ok(self, path: np.ndarray) -> bool:
         path = np.asarray(path, dtype=float)
@@ -266,7 +291,7 @@ class CellMotion:
             traj = time_parameterize(self.spec, path, method="toppra")
             if traj.method.startswith("toppra") and self.path_ok(traj.q):
                 return Phase(kind, path, traj)
-        return Phase(kind, path, time_parameterize(self.spec, path, method="trapezoid"))
+        return Phase(kind, path, rest_to_rest(self.spec, path))
 
     def lifted(self, q: np.ndarray, lift_m: float) -> np.ndarray | None:
         """`q` with the TCP `lift_m` higher (world z; orientation and gantry kept; the same

@@ -117,3 +117,18 @@ def test_the_socket_resting_on_a_head_is_accepted_but_not_inside_the_cover(spec,
         assert path is not None
         assert motion.config_ok(path[-1]) is ok
         assert fk_tcp(spec, path[-1])[2, 3] == pytest.approx(T_c[2, 3], abs=1e-6)
+
+
+def test_rest_to_rest_is_the_verified_trapezoid_without_the_verification(spec):
+    from rapid.motion.timing import rest_to_rest, time_parameterize
+
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q0 = spec.q_home()
+        path = np.stack([q0, q0 + rng.uniform(-0.5, 0.5, 7) * [0.5, 1, 1, 1, 1, 1, 1]])
+        path = np.clip(path, spec.q_lower, spec.q_upper)
+        fast = rest_to_rest(spec, path)
+        checked = time_parameterize(spec, path, method="trapezoid")
+        assert fast.duration_s == pytest.approx(checked.duration_s, rel=1e-9)
+        np.testing.assert_allclose(fast.q, checked.q, atol=1e-12)
+        assert max(limit_ratios(spec, fast).values()) <= 1.0
