@@ -417,9 +417,11 @@ def run_bench(
     max_parts: int | None = None,
     json_path: str | None = None,
     campaign: dict | None = None,
+    **tuning,
 ) -> list[dict]:
     """Run the bench; `campaign`: `rapid.campaign.run_campaign` keyword arguments (workers, ray,
-    results_path, ...; default: serial in this process, nothing on disk)."""
+    results_path, ...; default: serial in this process, nothing on disk); `tuning`: the trials'
+    further `RemovalTrial` fields (split_gantry, audit, ...)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -430,7 +432,7 @@ def run_bench(
         f"rapid bench removal: strategies {','.join(strategies)}, trials {trials}, "
         f"seed {seed}, step {step}; simulated cell time"
     )
-    plan = removal_trials(strategies, trials, seed, step=step, max_parts=max_parts)
+    plan = removal_trials(strategies, trials, seed, step=step, max_parts=max_parts, **tuning)
 
     def show(rec, trial) -> None:
         cfg = trial.config
@@ -442,6 +444,17 @@ def run_bench(
             f"  {cfg.strategy} seed {cfg.seed}: {r['removed']}/{r['n']} removed "
             f"({r['first_try']} first try), {r['sim_s'] / 60:.1f} min simulated, "
             f"wall {rec.wall_s:.0f} s; not removed: {r['failures']}"
+            + (
+                f"; collisions {r['collisions']} of {r['audited_samples']} samples"
+                if "collisions" in r
+                else ""
+            )
+            + (
+                f"; motion {r['motion_s'] / 60:.2f} / unscrew {r['unscrew_s'] / 60:.2f} / "
+                f"camera {r['camera_s'] / 60:.2f} min"
+                if "motion_s" in r
+                else ""
+            )
         )
 
     opts = {"workers": 1, "progress": False, **(campaign or {})}
