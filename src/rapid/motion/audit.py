@@ -486,7 +486,8 @@ def audit_trajectories(
         report.samples += len(samples)
         flagged = False
         pairs_here: set[tuple[str, str]] = set()
-        for q in samples:
+        free = model.free_batch(samples)  # the cheap pass; pairs only where something is near
+        for q in samples[~free]:
             contacts = model.contacts(q)
             if not contacts:
                 continue

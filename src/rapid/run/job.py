@@ -216,11 +216,12 @@ def _operator(opts: JobOptions, spec: CellSpec):
 
 def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
     from rapid.run.cells import build_cell
-    from rapid.run.report import write_report
+    from rapid.run.report import audit_motions, write_report
     from rapid.skills.executor import Executor
     from rapid.skills.session import CellSession
 
     cell = build_cell(spec, store.export_plan(pid), seed=opts.seed, removed=removed)
+    audit_motions(cell)  # on the twin: every executed motion checked for the report
     recorder = None
     if opts.record:
         import importlib.util
@@ -287,6 +288,7 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
             run_report=run_report,
             clock_breakdown=dict(cell.clock.breakdown),
             wall_time_s=time.perf_counter() - wall0,
+            cell=cell,
         )
     con.print("\n".join(job.lines[2:]))
     from rapid.plan.show import console as plan_console

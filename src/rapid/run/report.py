@@ -17,7 +17,15 @@ from typing import Any
 from rapid.cell.spec import CellSpec
 from rapid.plan.models import Plan
 
-__all__ = ["JobReport", "job_outcomes", "write_report", "cover_map_png", "COLOURS"]
+__all__ = [
+    "JobReport",
+    "job_outcomes",
+    "write_report",
+    "cover_map_png",
+    "COLOURS",
+    "audit_motions",
+    "motion_figures",
+]
 
 COLOURS = {
     "robot": (46, 160, 67),
@@ -37,6 +45,89 @@ class JobReport:
     plan: Plan
     lines: list[str] = field(default_factory=list)
     left: list[str] = field(default_factory=list)
+
+
+def audit_motions(cell) -> bool:
+    """On a twin cell, record every motion its arm executes (`AuditingArm`) with the pack's
+    fasteners at their poses now as the audit's obstacles; the report then counts `collisions`.
+    Returns whether it did (a real cell has no ground truth to place the parts from)."""
+    world = cell.extras.get("world")
+    if world is None:
+        return False
+    from rapid.motion.audit import AuditingArm
+    from rapid.run.audit_bench import twin_part_geoms
+
+    cell.extras["audit_parts"] = twin_part_geoms(world)
+    cell.arm = cell.extras["audit_arm"] = AuditingArm(cell.arm)
+    return True
+
+
+def motion_figures(spec: CellSpec, cell, clock_breakdown: dict[str, float]) -> dict[str, Any]:
+    """The run's motion figures: the time split [min] (motion, unscrew, camera; motion by
+    purpose), the wall time of planning (median per planned motion and per part [ms]), what the
+    gantry-only / arm-only split costs against coordinated moves [min], and, when the arm was
+    audited, `collisions`: executed samples (at most 5 mm of robot motion apart) in collision or
+    within the 5 mm margin, the socket on its seated fastener in force mode allowed and counted
+    apart."""
+    from rapid.motion.audit import AuditingArm, audit_trajectories
+    from rapid.motion.collision import DEFAULT_MARGIN_M
+
+    stats = cell.motion_stats.as_json()
+    out: dict[str, Any] = {
+        f"{k}_min": round(clock_breakdown.get(k, 0.0) / 60, 2)
+        for k in ("motion", "unscrew", "camera")
+    }
+    out["motion_by_purpose_min"] = {k: round(v / 60, 2) for k, v in stats["time_s"].items()}
+    out["plan_ms_median"] = stats["plan_ms_median"]
+    out["plan_ms_per_part_median"] = stats["plan_ms_per_part_median"]
+    out["planned_motions"] = stats["planned"]
+    out["split_min"] = round(stats["split_s"] / 60, 2)
+    out["coordinated_min"] = round(stats["coordinated_s"] / 60, 2)
+    out["routes"] = stats["routes"]
+    arm = cell.extras.get("audit_arm")  # other wrappers (the run recorder) may sit on top
+    if isinstance(arm, AuditingArm):
+        import time
+
+        t0 = time.perf_counter()
+        report = audit_trajectories(
+            spec,
+            arm.motions,
+            margin_m=DEFAULT_MARGIN_M,
+            cover=cell.cover_shape or True,
+            parts=cell.extras.get("audit_parts"),
+            parts_collide=True,
+        )
+        out.update(
+            collisions=report.collisions,
+            collision_motions=report.flagged_motions,
+            audited_motions=report.motions,
+            audited_samples=report.samples,
+            allowed_samples=report.allowed_samples,
+            allowed_near_cover=report.allowed_near_cover,
+            collision_pairs={f"{a}-{b}": s.samples for (a, b), s in report.by_pair.items()},
+            audit_wall_s=round(time.perf_counter() - t0, 1),
+        )
+    return out
+
+
+def _motion_lines(motion: dict[str, Any] | None) -> list[str]:
+    if motion is None:
+        return []
+    lines = [
+        f"- time: motion {motion['motion_min']:.2f} min, unscrewing {motion['unscrew_min']:.2f}"
+        f" min, camera {motion['camera_min']:.2f} min; transfers in gantry-only / arm-only "
+        f"phases {motion['split_min']:.2f} min (coordinated: {motion['coordinated_min']:.2f})",
+        f"- motion planning: {motion['plan_ms_median']} ms per planned motion, "
+        f"{motion['plan_ms_per_part_median']} ms per fastener (medians, wall)",
+    ]
+    if "collisions" in motion:
+        lines.append(
+            f"- collisions: {motion['collisions']} of {motion['audited_samples']} executed "
+            f"samples ({motion['audited_motions']} motions, 5 mm apart, margin 5 mm); allowed: "
+            f"{motion['allowed_samples']} samples of the socket on its seated fastener in force "
+            "mode"
+        )
+    return lines
 
 
 def job_outcomes(store, plan_id: str) -> dict[str, str]:
@@ -137,8 +228,11 @@ def write_report(
     run_report,
     clock_breakdown: dict[str, float],
     wall_time_s: float,
+    cell=None,
 ) -> JobReport:
-    """Write `report.json`, `report.md` and `cover_map.png` for the whole job into `out_dir`."""
+    """Write `report.json`, `report.md` and `cover_map.png` for the whole job into `out_dir`;
+    with the `cell` of this run, its motion figures too (`motion_figures`: collisions when its
+    arm was audited, `audit_motions`; planning time; time split)."""
     who = job_outcomes(store, plan_id)
     plan = store.export_plan(plan_id)
     details = _step_details(store, plan, steps, who)
@@ -182,6 +276,9 @@ def write_report(
         "clock_breakdown_s": {k: round(v, 1) for k, v in clock_breakdown.items()},
         "wall_time_s": round(wall_time_s, 1),
     }
+    motion = motion_figures(spec, cell, clock_breakdown) if cell is not None else None
+    if motion is not None:
+        doc["motion"] = motion
     (out_dir / "report.json").write_text(json.dumps(doc, indent=2, default=str))
     png = cover_map_png(spec, store, plan_id, list(steps), out_dir / "cover_map.png", who)
     lines = [
@@ -194,6 +291,7 @@ def write_report(
         f"- simulated cell time: {sim_s / 60:.1f} min over {len(runs)} run(s) "
         f"(Table I, two workers: {manual / 60:.1f} min, {2 * manual / 60:.1f} person-min)",
         f"- store and event log: {store.path}; cover map: {png}",
+        *_motion_lines(motion),
         "",
         "| run | status | robot | operator | attempts | sim min |",
         "| --- | --- | ---: | ---: | ---: | ---: |",

@@ -270,7 +270,7 @@ def _motion_figures(s, cell, ids, split0, split1, n_plans0, time0, split_s0, coo
     time of motion planning (per planned motion, per fastener) and the gantry split's cost."""
     stats = cell.motion_stats
     plans = stats.plan_s[n_plans0:]
-    per_part = s.skills().plan_s_by_part
+    per_part = stats.by_part
     by_part = [per_part[i] for i in ids if i in per_part]
 
     def spent(key: str) -> float:

@@ -242,6 +242,8 @@ class MotionStats:
     split_s: float = 0.0
     coordinated_s: float = 0.0
     routes: dict = field(default_factory=dict)
+    by_part: dict = field(default_factory=dict)
+    """Wall time of planning per part, all its attempts (the removal skills fill it) [s]."""
     log: list = field(default_factory=list)
     """One row per transfer: (label, route, duration [s], coordinated duration [s], gantry
     travel [m]); kept for the reports of where the time goes."""
@@ -274,6 +276,9 @@ class MotionStats:
             if self.plan_s
             else None,
             "plan_s_total": round(sum(self.plan_s), 4),
+            "plan_ms_per_part_median": round(1000 * statistics.median(self.by_part.values()), 3)
+            if self.by_part
+            else None,
             "time_s": {k: round(v, 3) for k, v in sorted(self.time_s.items())},
             "split_s": round(self.split_s, 3),
             "coordinated_s": round(self.coordinated_s, 3),

@@ -49,8 +49,6 @@ class RemovalSkills:
         self.servo_reference: ServoReference | None = self._stored_servo_reference()
         """Recorded once per plan on the first seated socket of a servo strategy (and saved)."""
         self.T_world_battery = self.spec.T_world_battery()
-        self.plan_s_by_part: dict[str, float] = {}
-        """Wall time of the cell's motion planning per part (all its attempts) [s]."""
 
     @property
     def servo_params(self) -> ServoParams:
@@ -177,14 +175,14 @@ class RemovalSkills:
     def remove_one(self, part_id: str, strategy: Strategy | str) -> RemovalOutcome:
         """Remove one part with `strategy`; the store records every try and the verdict
         (`one_part.remove_one`); the wall time the cell spent planning for it is kept in
-        `plan_s_by_part`."""
+        `cell.motion_stats.by_part`."""
         self.cell.cover_in_place = self.cover_in_place()
         n0 = len(self.cell.motion_stats.plan_s)
         try:
             return remove_one(self, part_id, strategy)
         finally:
-            spent = sum(self.cell.motion_stats.plan_s[n0:])
-            self.plan_s_by_part[part_id] = self.plan_s_by_part.get(part_id, 0.0) + spent
+            stats = self.cell.motion_stats
+            stats.by_part[part_id] = stats.by_part.get(part_id, 0.0) + sum(stats.plan_s[n0:])
 
     def cover_in_place(self) -> bool:
         """The top cover is on the pack: no cover part of the plan is recorded removed (the
