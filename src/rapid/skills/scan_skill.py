@@ -51,6 +51,33 @@ class _AsFastener:
         return out
 
 
+def _free_views(cell, views) -> tuple[list, int]:
+    """The scan's views with configurations the collision model accepts: a view whose planned
+    configuration is not free is solved again at the same TCP pose (the same camera pose) for
+    the quickest free one from the previous view; without one it is left out. Returns (views,
+    how many were left out)."""
+    from dataclasses import replace
+
+    from rapid.errors import KinematicsError, WorkspaceViolation
+    from rapid.kinematics.fk import fk_tcp
+
+    motion = cell.motion()
+    out, refused = [], 0
+    q_prev = cell.arm.joint_positions()
+    for view in views:
+        q = view.q
+        if not motion.config_ok(q):
+            try:
+                q = cell.solve(fk_tcp(cell.spec, q), q_from=q_prev)
+            except (KinematicsError, WorkspaceViolation):
+                refused += 1
+                continue
+            view = replace(view, q=q)
+        out.append(view)
+        q_prev = q
+    return out, refused
+
+
 def scan(
     session,
     *,
@@ -86,6 +113,8 @@ def scan(
     rb = None if region is None else (region[0], region[2], region[1], region[3])
     poses = scan_camera_poses(spec, height_m=height_m, region_battery=rb)
     views, skipped = plan_scan_path(spec, poses, cell.arm.joint_positions())
+    views, refused = _free_views(cell, views)
+    skipped += refused
     inner, name = default_detector()
     detector = _AsFastener(inner)
     memory = ObjectMemory(rule="distance", merge_distance_m=0.012)
@@ -98,8 +127,14 @@ def scan(
             return f
 
     def move_to(q):
+        import contextlib
+
+        from rapid.errors import PlanningError
+
         session.control.checkpoint()
-        cell.move_to_joints(q, label="scan view")
+        # no checked route there: the frame is taken where the arm is (its own pose)
+        with contextlib.suppress(PlanningError):
+            cell.move_to_joints(q, label="scan view")
 
     res = run_scan(_Cam(), move_to, views, detector, memory=memory)
     objs = memory.query_objects(min_support=0.34)
