@@ -246,22 +246,52 @@ class CellMotion:
             return np.arange(len(res))
         return np.argsort(self.transfer_estimate_s(q_from, res.q), kind="stable")
 
-    def line_path(self, q0: np.ndarray, T_goal: np.ndarray) -> np.ndarray | None:
-        """The joint path `(N, 7)` of the TCP's straight line from `q0` to `T_goal`'s position
-        (orientation kept; gantry fixed; IK every `approach_step_m`), None where it is lost."""
+    def line_path(
+        self, q0: np.ndarray, T_goal: np.ndarray, *, keep_orientation: bool = True
+    ) -> np.ndarray | None:
+        """The joint path `(N, 7)` of the TCP's straight line from `q0` to `T_goal` (gantry
+        fixed; IK every `approach_step_m` and 0.05 rad; the orientation kept, or with
+        `keep_orientation=False` turned to `T_goal`'s by slerp, as a linear move does), None
+        where the IK loses the line or jumps branch."""
         T0 = fk_tcp(self.spec, q0)
-        p0, p1 = T0[:3, 3], np.asarray(T_goal, dtype=float)[:3, 3]
-        n = max(1, math.ceil(float(np.linalg.norm(p1 - p0)) / self.approach_step_m))
+        T1 = np.asarray(T_goal, dtype=float)
+        p0, p1 = T0[:3, 3], T1[:3, 3]
+        slerp, angle = None, 0.0
+        if not keep_orientation:
+            from scipy.spatial.transform import Rotation, Slerp
+
+            angle = float(Rotation.from_matrix(T0[:3, :3].T @ T1[:3, :3]).magnitude())
+            if angle > 1e-6:
+                slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+        n = max(
+            1,
+            math.ceil(float(np.linalg.norm(p1 - p0)) / self.approach_step_m),
+            math.ceil(angle / 0.05),
+        )
         path = np.empty((n + 1, 7))
         path[0] = q0
         T = T0.copy()
         for i in range(1, n + 1):
             T[:3, 3] = p0 + (i / n) * (p1 - p0)
+            if slerp is not None:
+                T[:3, :3] = slerp(i / n).as_matrix()
             best = self._line_ik.solve(T, path[i - 1]).best
             if best is None or np.max(np.abs(best[1:] - path[i - 1, 1:])) > _BRANCH_JUMP_RAD:
                 return None
             path[i] = best
         return path
+
+    def line_ok(self, q0: np.ndarray, T_goal: np.ndarray) -> bool:
+        """The straight TCP line from `q0` to `T_goal` stays free (a linear move: approach,
+        retract, a servo step; the socket near the cover accepted, as on a seat). A start the
+        model does not accept (the socket left on a head it loosened) is checked from the first
+        step on."""
+        path = self.line_path(q0, T_goal, keep_orientation=False)
+        if path is None:
+            return False
+        if not self.config_ok(path[0]):
+            path = path[1:]
+        return self.path_ok(path)
 
     def task_ok(self, q_hover: np.ndarray, T_contact: np.ndarray) -> bool:
         """The task from `q_hover` stays free: the line down to the contact pose and the contact

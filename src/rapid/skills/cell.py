@@ -22,7 +22,7 @@ import numpy as np
 
 from rapid.cell.spec import CellSpec
 from rapid.devices.interfaces import Arm, Camera, Gantry, JointTrajectory, NutRunner
-from rapid.errors import UnreachableError, WorkspaceViolation
+from rapid.errors import PlanningError, UnreachableError, WorkspaceViolation
 from rapid.skills.clock import CellClock
 
 __all__ = ["Cell", "MotionStats", "joint_move"]
@@ -220,7 +220,18 @@ class Cell:
     def move_linear(
         self, T_world_tcp: np.ndarray, speed_m_s: float, label: str = "linear"
     ) -> float:
-        """Straight TCP line (gantry fixed); returns the distance / speed estimate of its time."""
+        """Straight TCP line (gantry fixed), checked first in the collision model
+        (`CellMotion.line_ok`; `PlanningError`, nothing moves, where it is not free); returns the
+        distance / speed estimate of its time."""
+        t0 = time.perf_counter()
+        q_now = self.arm.joint_positions()
+        ok = self.motion().line_ok(q_now, np.asarray(T_world_tcp, dtype=float))
+        self.motion_stats.add_plan(time.perf_counter() - t0)
+        if not ok:
+            raise PlanningError(
+                f"{label}: the straight line to {np.round(T_world_tcp[:3, 3], 4).tolist()} is "
+                "not free in the collision model"
+            )
         p0 = self.arm.T_world_tcp()[:3, 3]
         self.arm.move_linear(T_world_tcp, speed_m_s)
         dist = float(np.linalg.norm(np.asarray(T_world_tcp)[:3, 3] - p0))

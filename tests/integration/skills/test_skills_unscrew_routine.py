@@ -61,6 +61,23 @@ def _nutrunner(spec, sim) -> SocketNutRunner:
     return SocketNutRunner(spec, Endpoint(host=host, port=port), udp_port=0, watchdog_s=0.3)
 
 
+def _free_start(spec) -> np.ndarray:
+    """A configuration 3 cm above the approach pose from which the straight approach is free in
+    the collision model (from home the line folds the forearm onto the tool, and the cell
+    refuses it)."""
+    from rapid.motion.collision import CollisionModel
+    from rapid.motion.transfer import CellMotion
+
+    motion = CellMotion(spec, CollisionModel(spec, parts_collide=False))
+    T = T_WORLD_ABOVE @ translation(0.0, 0.0, -0.03)
+    q_home = spec.q_home()
+    res = GantryIK(spec, gantry_offsets_m=(0.0,)).solve(T, q_home)
+    for i in motion.order(res, q_home):
+        if motion.config_ok(res.q[i]) and motion.line_ok(res.q[i], T_WORLD_ABOVE):
+            return res.q[i]
+    raise AssertionError("no free start above the fastener")
+
+
 # ---- the UR16e (RTDE double) and the socket nut-runner --------------------------------------
 @pytest.fixture
 def ur_cell(spec, nr_sim):
@@ -72,7 +89,7 @@ def ur_cell(spec, nr_sim):
         f = state["fastener"]
         return math.inf if f is None else APPROACH_M - f.axial_travel_m
 
-    robot = rtde_double.RobotState(spec, spec.q_home(), contact_depth)
+    robot = rtde_double.RobotState(spec, _free_start(spec), contact_depth)
     arm = UR16eArm(spec, rtde_factory=rtde_double.make_factory(robot), gantry_position_m=1.05)
     nr = _nutrunner(spec, nr_sim)
     cell = Cell(spec=spec, arm=arm, nutrunner=nr, clock=CellClock(simulated=False)).connect()
