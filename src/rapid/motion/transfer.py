@@ -60,6 +60,9 @@ __all__ = ["CellMotion", "Phase", "TransferPlan", "move_duration_s"]
 _BRANCH_JUMP_RAD = 0.2
 VIA_LIFTS_M = (0.10, 0.20, 0.30)
 """How far up the TCP goes, in turn, to pass over what blocks a straight joint move [m]."""
+LEAVE_LIFTS_M = (0.05, 0.02, 0.10)
+"""How far up the TCP goes, in turn, to leave (or reach) a configuration resting on a head: the
+hover height first, from which transfers run as between hover poses [m]."""
 _STILL = 1e-9
 
 
@@ -129,7 +132,7 @@ class CellMotion:
         *,
         cover: bool | CoverShape = True,
         split: bool = True,
-        rrt_timeout_s: float = 2.0,
+        rrt_timeout_s: float = 5.0,
         approach_step_m: float = 0.005,
         search_margin_m: float = 0.015,
     ) -> None:
@@ -153,13 +156,15 @@ class CellMotion:
         self._cover_geoms = {n for n in names if n.startswith("battery_cover")}
 
     # ---- checks --------------------------------------------------------------------------------
-    def _accepted(self) -> bool:
-        """The configuration loaded in the model: free, or only the socket within the margin of
-        the cover without touching it."""
+    def _accepted(self, resting: bool) -> bool:
+        """The configuration loaded in the model: free, or (`resting`) only the socket within
+        the margin of the cover without touching it."""
         d = self.model.data
         mujoco.mj_collision(self.model.model, d)
         if d.ncon == 0:
             return True
+        if not resting:
+            return False
         for c in d.contact[: d.ncon]:
             g1, g2 = self.model.geom_name(c.geom1), self.model.geom_name(c.geom2)
             pair = {g1, g2}
@@ -171,7 +176,7 @@ class CellMotion:
                 return False
         return True
 
-    def _state_ok(self, q: np.ndarray, inset: float) -> bool:
+    def _state_ok(self, q: np.ndarray, inset: float, resting: bool) -> bool:
         """`q` (finite, (7,)) inside the envelope shrunk by `inset` and accepted (one kinematics
         pass straight on the model's data: this is the planner's inner loop)."""
         m, d = self.model.model, self.model.data
@@ -185,28 +190,34 @@ class CellMotion:
             and lo[2] + inset <= z <= hi[2] - inset
         ):
             return False
-        return self._accepted()
+        return self._accepted(resting)
 
-    def config_ok(self, q: np.ndarray) -> bool:
-        """Inside the joint limits and the envelope, free (or the socket only near the cover)."""
+    def config_ok(self, q: np.ndarray, *, resting: bool = True) -> bool:
+        """Inside the joint limits and the envelope, free (or, `resting`, the socket only near
+        the cover: on a head)."""
         q = np.asarray(q, dtype=float)
         if q.shape != (7,) or not np.all(np.isfinite(q)):
             return False
         if np.any(q < self.spec.q_lower - 1e-9) or np.any(q > self.spec.q_upper + 1e-9):
             return False
-        return self._state_ok(q, 0.0)
+        return self._state_ok(q, 0.0, resting)
 
-    def segment_ok(self, qa: np.ndarray, qb: np.ndarray, *, ends: bool = True) -> bool:
-        """Every sample of the straight joint segment (ends included when `ends`)."""
+    def segment_ok(
+        self, qa: np.ndarray, qb: np.ndarray, *, ends: bool = True, resting: bool = False
+    ) -> bool:
+        """Every sample of the straight joint segment (ends included when `ends`), free (or,
+        `resting`, the socket near the cover: a line along a fastener's axis)."""
         qa, qb = np.asarray(qa, dtype=float), np.asarray(qb, dtype=float)
-        if ends and not (self.config_ok(qa) and self.config_ok(qb)):
+        if ends and not (
+            self.config_ok(qa, resting=resting) and self.config_ok(qb, resting=resting)
+        ):
             return False
         n = self._steps(qa, qb)
         if n <= 1:
             return True
         inset = 0.5 * self.model.resolution_m
         dq = qb - qa
-        return all(self._state_ok(qa + (k / n) * dq, inset) for k in bisection_order(n))
+        return all(self._state_ok(qa + (k / n) * dq, inset, resting) for k in bisection_order(n))
 
     def _steps(self, qa: np.ndarray, qb: np.ndarray) -> int:
         """Sub-intervals of qa -> qb that keep every robot point within the model's resolution
@@ -220,11 +231,15 @@ class CellMotion:
         local = model.local_lever_arms(qa)
         return max(1, min(n, math.ceil(float(model.sweep_bound(dq, local)) / model.resolution_m)))
 
-    def path_ok(self, path: np.ndarray) -> bool:
+    def path_ok(self, path: np.ndarray, *, resting: bool = False) -> bool:
+        """Every vertex and segment of a joint polyline (`resting` as `segment_ok`)."""
         path = np.asarray(path, dtype=float)
-        if not all(self.config_ok(q) for q in path):
+        if not all(self.config_ok(q, resting=resting) for q in path):
             return False
-        return all(self.segment_ok(path[i], path[i + 1], ends=False) for i in range(len(path) - 1))
+        return all(
+            self.segment_ok(path[i], path[i + 1], ends=False, resting=resting)
+            for i in range(len(path) - 1)
+        )
 
     # ---- choices -------------------------------------------------------------------------------
     def transfer_estimate_s(self, q_from: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -291,13 +306,13 @@ class CellMotion:
             return False
         if not self.config_ok(path[0]):
             path = path[1:]
-        return self.path_ok(path)
+        return self.path_ok(path, resting=True)
 
     def task_ok(self, q_hover: np.ndarray, T_contact: np.ndarray) -> bool:
         """The task from `q_hover` stays free: the line down to the contact pose and the contact
         (the socket on the head: near the cover is accepted there, see the module docstring)."""
         path = self.line_path(q_hover, T_contact)
-        return path is not None and self.path_ok(path)
+        return path is not None and self.path_ok(path, resting=True)
 
     def neighbourhood_ok(self, q: np.ndarray, reach_m: float) -> bool:
         """`q` and the TCP moved by `reach_m` along the world's +-x and +-y (gantry fixed)."""
@@ -394,10 +409,48 @@ class CellMotion:
         v = self._search_validity
         return v if v.state_ok(qa) and v.state_ok(qb) else self.validity
 
+    def _leave(self, q: np.ndarray) -> np.ndarray:
+        """A free configuration straight above a resting one (the socket on a head), reached
+        along a segment the socket may skim the cover on; `PlanningError` without one."""
+        for lift in LEAVE_LIFTS_M:
+            up = self.lifted(q, lift)
+            if (
+                up is not None
+                and self.config_ok(up, resting=False)
+                and self.segment_ok(q, up, resting=True)
+            ):
+                return up
+        raise PlanningError("transfer: no free lift off the seat")
+
     def plan(self, q0: np.ndarray, q1: np.ndarray) -> TransferPlan:
-        """The transfer q0 -> q1 (see the module docstring). `PlanningError` when no route."""
+        """The transfer q0 -> q1 (see the module docstring). `PlanningError` when no route.
+        An end resting on a head (the socket near the cover) is left or reached straight up
+        and down (`LEAVE_LIFTS_M`); everything between is strictly free."""
         t0 = time.perf_counter()
         q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+        for name, q in (("start", q0), ("goal", q1)):
+            if not self.config_ok(q):
+                raise PlanningError(f"transfer: its {name} is not free")
+        head: list[Phase] = []
+        tail: list[Phase] = []
+        start, goal = q0, q1
+        if not self.config_ok(q0, resting=False):
+            start = self._leave(q0)
+            head = [self._timed("arm", np.stack([q0, start]))]
+        if not self.config_ok(q1, resting=False):
+            goal = self._leave(q1)
+            tail = [self._timed("arm", np.stack([goal, q1]))]
+        core = self._plan(start, goal, t0)
+        if not (head or tail):
+            return core
+        return TransferPlan(
+            tuple(head) + core.phases + tuple(tail),
+            time.perf_counter() - t0,
+            float(move_duration_s(self.spec, q1 - q0)),
+            core.route + " via lift-off",
+        )
+
+    def _plan(self, q0: np.ndarray, q1: np.ndarray, t0: float) -> TransferPlan:
         coordinated = float(move_duration_s(self.spec, q1 - q0))
         dg = abs(q1[0] - q0[0]) > _STILL
         darm = bool(np.any(np.abs(q1[1:] - q0[1:]) > _STILL))
