@@ -64,6 +64,20 @@ LEAVE_LIFTS_M = (0.05, 0.02, 0.10)
 """How far up the TCP goes, in turn, to leave (or reach) a configuration resting on a head: the
 hover height first, from which transfers run as between hover poses [m]."""
 _STILL = 1e-9
+SEARCH_STEP = 0.6
+"""RRT-Connect's extension [rad; the gantry weighted 2 rad per m]."""
+SEARCH_ITERATIONS = 3000
+"""RRT-Connect's budget of extensions."""
+
+
+def _branch(tree, k: int) -> list[np.ndarray]:
+    """The configurations from node `k` back to the tree's root."""
+    nodes, parents = tree
+    out = []
+    while k != -1:
+        out.append(nodes[k])
+        k = parents[k]
+    return out
 
 
 def move_duration_s(spec: CellSpec, dq: np.ndarray) -> np.ndarray:
@@ -119,7 +133,6 @@ class CellMotion:
             approach ends at the head, the force-mode descent is what touches it).
         cover: the model's cover (for the search model, `search_margin_m`).
         split: plan gantry-only and arm-only phases (the real cell); False: coordinated moves.
-        rrt_timeout_s: budget of one arm-only RRT-Connect search [s].
         approach_step_m: spacing of the approach line's IK waypoints [m].
         search_margin_m: the margin RRT-Connect searches with (its paths then keep clear of what
             the model does not hold, such as fastener heads standing on the cover) [m].
@@ -132,7 +145,6 @@ class CellMotion:
         *,
         cover: bool | CoverShape = True,
         split: bool = True,
-        rrt_timeout_s: float = 5.0,
         approach_step_m: float = 0.005,
         search_margin_m: float = 0.015,
     ) -> None:
@@ -140,7 +152,6 @@ class CellMotion:
         self.model = model
         self._cover = cover
         self.split = bool(split)
-        self.rrt_timeout_s = float(rrt_timeout_s)
         self.approach_step_m = float(approach_step_m)
         self.validity = StateValidity(model)
         self.search_margin_m = float(search_margin_m)
@@ -350,7 +361,7 @@ class CellMotion:
 
     def _via_paths(self, qa: np.ndarray, qb: np.ndarray):
         """Deterministic detours, in turn: the wrist first then the shoulder and elbow, the
-        reverse, then up and over at each of `VIA_LIFTS_M`."""
+        reverse, up and over at each of `VIA_LIFTS_M`, through the home posture."""
         wrist_first = np.concatenate([qa[:4], qb[4:]])
         yield np.stack([qa, wrist_first, qb])
         arm_first = np.concatenate([qb[:4], qa[4:]])
@@ -359,6 +370,14 @@ class CellMotion:
             up_a, up_b = self.lifted(qa, lift), self.lifted(qb, lift)
             if up_a is not None and up_b is not None:
                 yield np.stack([qa, up_a, up_b, qb])
+        # through the home posture (the arm folded up above the carriage), directly and from
+        # each end's lifted configuration
+        home = np.concatenate([qa[:1], self.spec.q_home()[1:]])
+        yield np.stack([qa, home, qb])
+        for lift in VIA_LIFTS_M[:1]:
+            up_a, up_b = self.lifted(qa, lift), self.lifted(qb, lift)
+            if up_a is not None and up_b is not None:
+                yield np.stack([qa, up_a, home, up_b, qb])
 
     def _arm_path(self, qa: np.ndarray, qb: np.ndarray, pinned: bool) -> tuple[np.ndarray, bool]:
         """A checked path qa -> qb (the gantry pinned at qa's when `pinned`) and whether it
@@ -373,26 +392,79 @@ class CellMotion:
                 path[:, 0] = qa[0]
             if self.path_ok(path):
                 return path, False
-        from rapid.motion.rrt import rrt_connect
-
         lower, upper = self.spec.q_lower.copy(), self.spec.q_upper.copy()
         if pinned:
-            lower[0], upper[0] = qa[0] - 1e-7, qa[0] + 1e-7
-        path = rrt_connect(
-            self._searching(qa, qb),
-            qa,
-            qb,
-            timeout_s=self.rrt_timeout_s,
-            lower=lower,
-            upper=upper,
-            direct=False,
-        )
+            lower[0] = upper[0] = qa[0]
+        validity = self._searching(qa, qb)
+        path = self._search(validity, qa, qb, lower, upper)
+        path = self._shortcut(validity, path)
         if pinned:
             path[:, 0] = qa[0]
         path[0], path[-1] = qa, qb
         if not self.path_ok(path):
             raise PlanningError("transfer: the searched path does not check")
         return path, True
+
+    def _search(
+        self,
+        validity: StateValidity,
+        qa: np.ndarray,
+        qb: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> np.ndarray:
+        """RRT-Connect in the joint space (`SEARCH_STEP` per extension), seeded by the two ends:
+        the same query gives the same path, whatever the machine's load (a budget of
+        `SEARCH_ITERATIONS` extensions, not of seconds). `PlanningError` when it runs out."""
+        seed = int.from_bytes(np.round(np.concatenate([qa, qb]), 6).tobytes()[:8], "little")
+        rng = np.random.default_rng(seed % (2**63))
+        weight = np.array([2.0, 1, 1, 1, 1, 1, 1])  # a metre of gantry weighs as 2 rad
+        trees = [([qa.copy()], [-1]), ([qb.copy()], [-1])]
+
+        def nearest(tree, q):
+            nodes = np.asarray(tree[0])
+            return int(np.argmin(np.sum(((nodes - q) * weight) ** 2, axis=1)))
+
+        def extend(tree, q_to):
+            i = nearest(tree, q_to)
+            q_from = tree[0][i]
+            d = q_to - q_from
+            dist = float(np.linalg.norm(d * weight))
+            q_new = q_to if dist <= SEARCH_STEP else q_from + d * (SEARCH_STEP / dist)
+            ok = validity.state_ok(q_new) and validity.segment_ok(q_from, q_new)
+            if not ok:
+                return None, False
+            tree[0].append(q_new)
+            tree[1].append(i)
+            return len(tree[0]) - 1, dist <= SEARCH_STEP
+
+        for it in range(SEARCH_ITERATIONS):
+            a, b = trees[it % 2], trees[(it + 1) % 2]
+            k, _ = extend(a, rng.uniform(lower, upper))
+            if k is None:
+                continue
+            target = a[0][k]
+            while True:  # connect the other tree towards the new node
+                j, reached = extend(b, target)
+                if j is None:
+                    break
+                if reached:
+                    first, second = (a, b) if it % 2 == 0 else (b, a)
+                    ka, kb = (k, j) if it % 2 == 0 else (j, k)
+                    return np.stack(_branch(first, ka)[::-1] + _branch(second, kb))
+        raise PlanningError(f"transfer: no path found in {SEARCH_ITERATIONS} extensions")
+
+    def _shortcut(self, validity: StateValidity, path: np.ndarray) -> np.ndarray:
+        """Greedy shortcuts: from each kept vertex, straight to the farthest one it sees."""
+        out = [path[0]]
+        i = 0
+        while i < len(path) - 1:
+            j = len(path) - 1
+            while j > i + 1 and not validity.segment_ok(path[i], path[j]):
+                j -= 1
+            out.append(path[j])
+            i = j
+        return np.stack(out)
 
     def _searching(self, qa: np.ndarray, qb: np.ndarray) -> StateValidity:
         """The validity RRT-Connect searches with: the model at `search_margin_m` where both

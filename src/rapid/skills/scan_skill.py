@@ -52,29 +52,38 @@ class _AsFastener:
 
 
 def _free_views(cell, views) -> tuple[list, int]:
-    """The scan's views with configurations the collision model accepts: a view whose planned
-    configuration is not free is solved again at the same TCP pose (the same camera pose) for
-    the quickest free one from the previous view; without one it is left out. Returns (views,
-    how many were left out)."""
+    """The scan's views with the configurations the cell moves to: at the same TCP pose (the
+    same camera pose), the candidate the collision model accepts that is quickest to reach from
+    the previous view (gantry-only and arm-only phases) and occludes the image no more than the
+    planned one (`arm_in_view`); without any free one the view is left out. Returns (views, how
+    many were left out)."""
     from dataclasses import replace
 
-    from rapid.errors import KinematicsError, WorkspaceViolation
     from rapid.kinematics.fk import fk_tcp
+    from rapid.perception.scan import arm_in_view
 
     motion = cell.motion()
     out, refused = [], 0
     q_prev = cell.arm.joint_positions()
     for view in views:
-        q = view.q
-        if not motion.config_ok(q):
-            try:
-                q = cell.solve(fk_tcp(cell.spec, q), q_from=q_prev)
-            except (KinematicsError, WorkspaceViolation):
-                refused += 1
-                continue
-            view = replace(view, q=q)
-        out.append(view)
-        q_prev = q
+        planned = view.q
+        occlusion = arm_in_view(cell.spec, planned, view.T_world_camera)
+        res = cell.ik().solve(fk_tcp(cell.spec, planned), q_prev)
+        chosen = None
+        for i in motion.order(res, q_prev) if len(res) else ():
+            q = res.q[i]
+            if motion.config_ok(q, resting=False) and (
+                arm_in_view(cell.spec, q, view.T_world_camera) <= occlusion + 1e-9
+            ):
+                chosen = q
+                break
+        if chosen is None and motion.config_ok(planned, resting=False):
+            chosen = planned
+        if chosen is None:
+            refused += 1
+            continue
+        out.append(replace(view, q=chosen))
+        q_prev = chosen
     return out, refused
 
 
