@@ -31,10 +31,11 @@ force-mode descent, while in force mode and on the lift-off from it (the linear 
 follows a hold starts on the seat), and nothing else. The seated fastener is the part
 primitive nearest the socket tip at the end of the descent (within `SEAT_RADIUS_M`); with parts not
 modelled as obstacles the socket has nothing it may touch, and every contact counts. In force
-mode, the socket within the margin of the cover but at least `SEATED_COVER_CLEARANCE_M` from it is
-allowed as well (counted in `allowed_near_cover`): a socket resting on a 4 mm head lies less than
-the 5 mm margin above the sheet the fastener goes through, touching only the head; a socket that
-landed on the cover itself (a miss) is nearer than that, and counts.
+mode, the socket within the margin of the cover without touching it is allowed as well (counted
+in `allowed_near_cover`): on its seated fastener at any distance >= 0 (a socket resting on a
+4 mm head lies less than the 5 mm margin above the sheet the fastener goes through, touching
+only the head), with no fastener under it at `SEATED_COVER_CLEARANCE_M` or more (a socket that
+landed on the sheet itself, a miss, is nearer than that, and counts).
 
 Units: m, rad. `q = [gantry_m, j1..j6]`.
 """
@@ -495,11 +496,11 @@ def audit_trajectories(
                 c
                 for c in contacts
                 if not (force and seated is not None and _is_seat(c.geom1, c.geom2, seated))
-                and not (force and _resting_over_cover(c))
+                and not (force and _resting_over_cover(c, seated))
             ]
             if not counted:
                 report.allowed_samples += 1
-                report.allowed_near_cover += any(_resting_over_cover(c) for c in contacts)
+                report.allowed_near_cover += any(_resting_over_cover(c, seated) for c in contacts)
                 continue
             flagged = True
             report.flagged_samples += 1
@@ -534,10 +535,14 @@ def _as_motion(item: ExecutedMotion | JointTrajectory | np.ndarray) -> ExecutedM
     return ExecutedMotion(MotionKind.TRAJECTORY, np.asarray(item, dtype=float), "array")
 
 
-def _resting_over_cover(c) -> bool:
-    """The socket near the cover without touching it (see `SEATED_COVER_CLEARANCE_M`)."""
+def _resting_over_cover(c, seated: str | None) -> bool:
+    """The socket near the cover without touching it: not penetrating the sheet when it sits
+    on its seated fastener (the head holds it; a head sunk into the modelled sheet by the twin's
+    placement stands less than a millimetre proud), at least `SEATED_COVER_CLEARANCE_M` away
+    when no fastener is under it (a socket that landed on the sheet is nearer)."""
     other = c.geom2 if c.geom1 == "tool_socket" else c.geom1 if c.geom2 == "tool_socket" else ""
-    return other.startswith("battery_cover") and c.distance_m >= SEATED_COVER_CLEARANCE_M
+    floor = 0.0 if seated is not None else SEATED_COVER_CLEARANCE_M
+    return other.startswith("battery_cover") and c.distance_m >= floor
 
 
 def _is_seat(g1: str, g2: str, seated: str) -> bool:
