@@ -94,13 +94,14 @@ def audit_demo(
             removed = len(store.parts(pid, state="removed"))
             total = sum(len(st.parts) for st in store.export_plan(pid).steps if st.id in steps)
         clock = cell.clock.snapshot()
+        cover_shape = cell.cover_shape
     wall_run = time.perf_counter() - wall0
     reports = {
         s.name: audit_trajectories(
             spec,
             arm.motions,
             margin_m=s.margin_m,
-            cover=s.cover,
+            cover=(cover_shape or True) if s.cover else False,
             parts=parts,
             parts_collide=s.parts_collide,
         )
