@@ -32,9 +32,10 @@ follows a hold starts on the seat), and nothing else. The seated fastener is the
 primitive nearest the socket tip at the end of the descent (within `SEAT_RADIUS_M`); with parts not
 modelled as obstacles the socket has nothing it may touch, and every contact counts. In force
 mode, the socket within the margin of the cover without touching it is allowed as well (counted
-in `allowed_near_cover`): on its seated fastener at any distance >= 0 (a socket resting on a
-4 mm head lies less than the 5 mm margin above the sheet the fastener goes through, touching
-only the head), with no fastener under it at `SEATED_COVER_CLEARANCE_M` or more (a socket that
+in `allowed_near_cover`): on its seated fastener down to `SEATED_SHEET_TOLERANCE_M` inside the
+modelled sheet (a socket resting on a 4 mm head lies less than the 5 mm margin above the sheet
+the fastener goes through, touching only the head; the model's flange is flat at the median
+seat height, the twin's seats vary by a few mm), with no fastener under it at `SEATED_COVER_CLEARANCE_M` or more (a socket that
 landed on the sheet itself, a miss, is nearer than that, and counts).
 
 Units: m, rad. `q = [gantry_m, j1..j6]`.
@@ -77,6 +78,11 @@ AUDIT_RESOLUTION_M = 0.005
 SEATED_COVER_CLEARANCE_M = 0.0015
 """In force mode, the socket this far or farther from the cover is resting on a head, not on the
 sheet (the lowest heads stand 4 mm; the arm's nominal-to-true error is about 1 mm) [m]."""
+
+SEATED_SHEET_TOLERANCE_M = 0.0015
+"""On its seated fastener the socket may appear this far inside the modelled sheet [m]: the
+pack model's flange is flat at the median seat height while the twin's seats vary by a few mm,
+and the arm's nominal-to-true error is about 1 mm; the twin's contact holds it on the head."""
 
 SEAT_RADIUS_M = 0.02
 """A part primitive this close to the socket tip at the end of a descent is the seated fastener
@@ -536,12 +542,11 @@ def _as_motion(item: ExecutedMotion | JointTrajectory | np.ndarray) -> ExecutedM
 
 
 def _resting_over_cover(c, seated: str | None) -> bool:
-    """The socket near the cover without touching it: not penetrating the sheet when it sits
-    on its seated fastener (the head holds it; a head sunk into the modelled sheet by the twin's
-    placement stands less than a millimetre proud), at least `SEATED_COVER_CLEARANCE_M` away
-    when no fastener is under it (a socket that landed on the sheet is nearer)."""
+    """The socket near the cover: on its seated fastener down to `SEATED_SHEET_TOLERANCE_M`
+    inside the modelled sheet (the head holds it there), at least `SEATED_COVER_CLEARANCE_M`
+    away when no fastener is under it (a socket that landed on the sheet is nearer)."""
     other = c.geom2 if c.geom1 == "tool_socket" else c.geom1 if c.geom2 == "tool_socket" else ""
-    floor = 0.0 if seated is not None else SEATED_COVER_CLEARANCE_M
+    floor = -SEATED_SHEET_TOLERANCE_M if seated is not None else SEATED_COVER_CLEARANCE_M
     return other.startswith("battery_cover") and c.distance_m >= floor
 
 

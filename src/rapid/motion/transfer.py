@@ -64,6 +64,10 @@ LEAVE_LIFTS_M = (0.05, 0.02, 0.10)
 """How far up the TCP goes, in turn, to leave (or reach) a configuration resting on a head: the
 hover height first, from which transfers run as between hover poses [m]."""
 _STILL = 1e-9
+HEADS_ZONE_M = 0.012
+"""The layer above the cover the fastener heads stand in (the tallest 10 mm, plus 2 mm) [m]:
+free motion keeps the margin from its top; only a contact pose and the lines along a fastener's
+axis enter it."""
 SEARCH_STEP = 0.6
 """RRT-Connect's extension [rad; the gantry weighted 2 rad per m]."""
 SEARCH_ITERATIONS = 3000
@@ -153,7 +157,8 @@ class CellMotion:
         self._cover = cover
         self.split = bool(split)
         self.approach_step_m = float(approach_step_m)
-        self.validity = StateValidity(model)
+        self.strict_model = self._heads_zone_model(model, cover)
+        self.validity = StateValidity(self.strict_model)
         self.search_margin_m = float(search_margin_m)
         self._search_validity: StateValidity | None = None
         self._ws_lo = spec.workspace.min.array()
@@ -166,12 +171,41 @@ class CellMotion:
         names = [model.geom_name(i) for i in range(model.model.ngeom)]
         self._cover_geoms = {n for n in names if n.startswith("battery_cover")}
 
+    def _heads_zone_model(self, model: CollisionModel, cover: bool | CoverShape) -> CollisionModel:
+        """The model free motion is checked in: the cover raised by `HEADS_ZONE_M`, the layer
+        the fastener heads stand in (the model holds no fasteners), so a transfer keeps the
+        margin from the tallest head anywhere on the cover."""
+        self._raised_cover: bool | CoverShape = cover
+        if cover is False:
+            return model
+        H = self.spec.battery.size_m[2]
+        if isinstance(cover, CoverShape):
+            raised = CoverShape(
+                top_z=cover.top_z + HEADS_ZONE_M,
+                flange_z=cover.flange_z + HEADS_ZONE_M,
+                flange_width_m=cover.flange_width_m,
+                lip_m=cover.lip_m,
+                wall_m=cover.wall_m,
+            )
+        else:
+            raised = CoverShape(
+                top_z=H + HEADS_ZONE_M, flange_z=H + HEADS_ZONE_M, flange_width_m=0.1
+            )
+        self._raised_cover = raised
+        return CollisionModel(
+            self.spec,
+            cover=raised,
+            margin_m=model.margin_m,
+            resolution_m=model.resolution_m,
+            parts_collide=False,
+        )
+
     # ---- checks --------------------------------------------------------------------------------
-    def _accepted(self, resting: bool) -> bool:
-        """The configuration loaded in the model: free, or (`resting`) only the socket within
-        the margin of the cover without touching it."""
-        d = self.model.data
-        mujoco.mj_collision(self.model.model, d)
+    def _accepted(self, model: CollisionModel, resting: bool) -> bool:
+        """The configuration loaded in `model`: free, or (`resting`) only the socket within the
+        margin of the cover without touching it."""
+        d = model.data
+        mujoco.mj_collision(model.model, d)
         if d.ncon == 0:
             return True
         if not resting:
@@ -189,8 +223,10 @@ class CellMotion:
 
     def _state_ok(self, q: np.ndarray, inset: float, resting: bool) -> bool:
         """`q` (finite, (7,)) inside the envelope shrunk by `inset` and accepted (one kinematics
-        pass straight on the model's data: this is the planner's inner loop)."""
-        m, d = self.model.model, self.model.data
+        pass straight on the model's data: this is the planner's inner loop). Resting: in the
+        model with the cover as it is; else in the one with the heads' zone on it."""
+        model = self.model if resting else self.strict_model
+        m, d = model.model, model.data
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         x, y, z = d.xpos[self._tcp].tolist()
@@ -201,9 +237,9 @@ class CellMotion:
             and lo[2] + inset <= z <= hi[2] - inset
         ):
             return False
-        return self._accepted(resting)
+        return self._accepted(model, resting)
 
-    def config_ok(self, q: np.ndarray, *, resting: bool = True) -> bool:
+    def config_ok(self, q: np.ndarray, *, resting: bool = False) -> bool:
         """Inside the joint limits and the envelope, free (or, `resting`, the socket only near
         the cover: on a head)."""
         q = np.asarray(q, dtype=float)
@@ -315,7 +351,7 @@ class CellMotion:
         path = self.line_path(q0, T_goal, keep_orientation=False)
         if path is None:
             return False
-        if not self.config_ok(path[0]):
+        if not self.config_ok(path[0], resting=True):
             path = path[1:]
         return self.path_ok(path, resting=True)
 
@@ -472,7 +508,7 @@ class CellMotion:
         if self._search_validity is None:
             wide = CollisionModel(
                 self.spec,
-                cover=self._cover,
+                cover=self._raised_cover,
                 margin_m=self.search_margin_m,
                 resolution_m=self.model.resolution_m,
                 parts_collide=False,
@@ -501,7 +537,7 @@ class CellMotion:
         t0 = time.perf_counter()
         q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
         for name, q in (("start", q0), ("goal", q1)):
-            if not self.config_ok(q):
+            if not self.config_ok(q, resting=True):
                 raise PlanningError(f"transfer: its {name} is not free")
         head: list[Phase] = []
         tail: list[Phase] = []

@@ -210,6 +210,7 @@ def removal_trial(cfg: RemovalTrial) -> dict:
             ids = ids[: cfg.max_parts] if cfg.max_parts else ids
             if strat == Strategy.TAUGHT:
                 teach_twin(s, ids, seed=seed)
+                cell.move_to_joints(spec.q_home())  # the run starts from home, not a head
             if arm is not None:
                 arm.motions.clear()  # teaching is not part of the run
             t0 = cell.clock.now()

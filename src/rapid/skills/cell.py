@@ -178,7 +178,10 @@ class Cell:
         motion = self.motion()
         for i in motion.order(res, q0, "time" if closest else "ik"):
             q = res.q[i]
-            if not motion.config_ok(q):
+            # a bare pose (a jog, a taught pose on a head) may rest on a head; a task's hover
+            # and a view must be free of the heads' zone
+            resting = approach_to is None and neighbourhood_m <= 0
+            if not motion.config_ok(q, resting=resting):
                 continue
             if approach_to is not None and not motion.task_ok(q, approach_to):
                 continue

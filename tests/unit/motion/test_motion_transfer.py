@@ -105,6 +105,8 @@ def test_a_folded_configuration_is_refused_and_no_transfer_goes_there(spec, moti
 
 
 def test_the_socket_resting_on_a_head_is_accepted_but_not_inside_the_cover(spec, motion, cover):
+    """A contact pose may rest on a head (the socket near the sheet); free motion may not come
+    down into the layer the heads stand in."""
     centre = spec.T_world_battery()[:3, 3]
     H = spec.battery.size_m[2]
     p_head = centre + [-0.6, -0.55, H]  # on the flange band
@@ -115,7 +117,8 @@ def test_the_socket_resting_on_a_head_is_accepted_but_not_inside_the_cover(spec,
         T_c[2, 3] = flange_world + depth_above_sheet
         path = motion.line_path(q_hover, T_c)
         assert path is not None
-        assert motion.config_ok(path[-1]) is ok
+        assert motion.config_ok(path[-1], resting=True) is ok
+        assert not motion.config_ok(path[-1])  # free motion keeps out of the heads' zone
         assert fk_tcp(spec, path[-1])[2, 3] == pytest.approx(T_c[2, 3], abs=1e-6)
 
 
