@@ -80,6 +80,7 @@ def motion_figures(spec: CellSpec, cell, clock_breakdown: dict[str, float]) -> d
     out["motion_by_purpose_min"] = {k: round(v / 60, 2) for k, v in stats["time_s"].items()}
     out["plan_ms_median"] = stats["plan_ms_median"]
     out["plan_ms_per_part_median"] = stats["plan_ms_per_part_median"]
+    out["plan_cpu_ms_per_part_median"] = stats["plan_cpu_ms_per_part_median"]
     out["planned_motions"] = stats["planned"]
     out["split_min"] = round(stats["split_s"] / 60, 2)
     out["coordinated_min"] = round(stats["coordinated_s"] / 60, 2)
@@ -118,7 +119,8 @@ def _motion_lines(motion: dict[str, Any] | None) -> list[str]:
         f" min, camera {motion['camera_min']:.2f} min; transfers in gantry-only / arm-only "
         f"phases {motion['split_min']:.2f} min (coordinated: {motion['coordinated_min']:.2f})",
         f"- motion planning: {motion['plan_ms_median']} ms per planned motion, "
-        f"{motion['plan_ms_per_part_median']} ms per fastener (medians, wall)",
+        f"{motion['plan_ms_per_part_median']} ms per fastener (medians, wall; CPU "
+        f"{motion['plan_cpu_ms_per_part_median']} ms per fastener)",
     ]
     if "collisions" in motion:
         lines.append(

@@ -286,6 +286,9 @@ def _motion_figures(s, cell, ids, split0, split1, n_plans0, time0, split_s0, coo
         },
         "plan_ms": [round(1000 * p, 3) for p in plans],
         "plan_ms_per_fastener": [round(1000 * p, 3) for p in by_part],
+        "plan_cpu_ms_per_fastener": [
+            round(1000 * stats.by_part_cpu[i], 3) for i in ids if i in stats.by_part_cpu
+        ],
         "split_s": round(stats.split_s - split_s0, 3),
         "coordinated_s": round(stats.coordinated_s - coord_s0, 3),
     }
@@ -397,6 +400,8 @@ def _motion_row(res: Sequence[dict]) -> dict:
     out["plan_ms_per_fastener_median"] = (
         round(statistics.median(per_fastener), 2) if per_fastener else None
     )
+    cpu = [p for r in res for p in r.get("plan_cpu_ms_per_fastener", [])]
+    out["plan_cpu_ms_per_fastener_median"] = round(statistics.median(cpu), 2) if cpu else None
     for key in ("motion", "unscrew", "camera"):
         out[f"{key}_min"] = round(statistics.mean(r[f"{key}_s"] for r in res) / 60, 2)
     out["split_min"] = round(statistics.mean(r["split_s"] for r in res) / 60, 2)

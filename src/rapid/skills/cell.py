@@ -154,11 +154,11 @@ class Cell:
         `approach_to` (a contact pose) the straight approach and descent to it must be free as
         well, with `neighbourhood_m` the TCP moved that far sideways (a servo's steps).
         `WorkspaceViolation` outside the envelope, `UnreachableError` without such a solution."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             return self._solve(T_world_tcp, q_from, closest, approach_to, neighbourhood_m)
         finally:
-            self.motion_stats.add_plan(time.perf_counter() - t0)
+            self.motion_stats.add_plan(time.perf_counter() - t0, time.thread_time() - c0)
 
     def _solve(self, T_world_tcp, q_from, closest, approach_to, neighbourhood_m) -> np.ndarray:
         why = self.spec.workspace.violation(np.asarray(T_world_tcp)[:3, 3])
@@ -208,8 +208,9 @@ class Cell:
         if not (math.isfinite(speed_scale) and 0 < speed_scale <= 1):
             raise WorkspaceViolation(f"speed_scale must be in (0, 1], got {speed_scale}")
         q = np.asarray(q, dtype=float)
+        c0 = time.thread_time()
         plan = self.motion().plan(self.arm.joint_positions(), q)
-        self.motion_stats.add_transfer(plan, label, speed_scale)
+        self.motion_stats.add_transfer(plan, label, speed_scale, time.thread_time() - c0)
         total = 0.0
         for phase in plan.phases:
             traj = phase.trajectory.joint_trajectory()
@@ -226,10 +227,10 @@ class Cell:
         """Straight TCP line (gantry fixed), checked first in the collision model
         (`CellMotion.line_ok`; `PlanningError`, nothing moves, where it is not free); returns the
         distance / speed estimate of its time."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         q_now = self.arm.joint_positions()
         ok = self.motion().line_ok(q_now, np.asarray(T_world_tcp, dtype=float))
-        self.motion_stats.add_plan(time.perf_counter() - t0)
+        self.motion_stats.add_plan(time.perf_counter() - t0, time.thread_time() - c0)
         if not ok:
             raise PlanningError(
                 f"{label}: the straight line to {np.round(T_world_tcp[:3, 3], 4).tolist()} is "
@@ -252,24 +253,30 @@ class MotionStats:
     and how the transfers were routed (`routes`)."""
 
     plan_s: list = field(default_factory=list)
+    plan_cpu_s: list = field(default_factory=list)
+    """The same, in the planning thread's CPU time [s] (what the wall time is on an idle machine)."""
     time_s: dict = field(default_factory=dict)
     split_s: float = 0.0
     coordinated_s: float = 0.0
     routes: dict = field(default_factory=dict)
     by_part: dict = field(default_factory=dict)
+    by_part_cpu: dict = field(default_factory=dict)
     """Wall time of planning per part, all its attempts (the removal skills fill it) [s]."""
     log: list = field(default_factory=list)
     """One row per transfer: (label, route, duration [s], coordinated duration [s], gantry
     travel [m]); kept for the reports of where the time goes."""
 
-    def add_plan(self, seconds: float) -> None:
+    def add_plan(self, seconds: float, cpu_s: float | None = None) -> None:
         self.plan_s.append(float(seconds))
+        self.plan_cpu_s.append(float(seconds if cpu_s is None else cpu_s))
 
     def add_time(self, label: str, seconds: float) -> None:
         self.time_s[label] = self.time_s.get(label, 0.0) + float(seconds)
 
-    def add_transfer(self, plan, label: str, speed_scale: float) -> None:
-        self.add_plan(plan.plan_s)
+    def add_transfer(
+        self, plan, label: str, speed_scale: float, cpu_s: float | None = None
+    ) -> None:
+        self.add_plan(plan.plan_s, cpu_s)
         self.add_time(label, plan.duration_s / speed_scale)
         self.split_s += plan.duration_s / speed_scale
         self.coordinated_s += plan.coordinated_s / speed_scale
@@ -292,6 +299,14 @@ class MotionStats:
             "plan_s_total": round(sum(self.plan_s), 4),
             "plan_ms_per_part_median": round(1000 * statistics.median(self.by_part.values()), 3)
             if self.by_part
+            else None,
+            "plan_cpu_ms_median": round(1000 * statistics.median(self.plan_cpu_s), 3)
+            if self.plan_cpu_s
+            else None,
+            "plan_cpu_ms_per_part_median": round(
+                1000 * statistics.median(self.by_part_cpu.values()), 3
+            )
+            if self.by_part_cpu
             else None,
             "time_s": {k: round(v, 3) for k, v in sorted(self.time_s.items())},
             "split_s": round(self.split_s, 3),

@@ -183,6 +183,9 @@ class RemovalSkills:
         finally:
             stats = self.cell.motion_stats
             stats.by_part[part_id] = stats.by_part.get(part_id, 0.0) + sum(stats.plan_s[n0:])
+            stats.by_part_cpu[part_id] = stats.by_part_cpu.get(part_id, 0.0) + sum(
+                stats.plan_cpu_s[n0:]
+            )
 
     def cover_in_place(self) -> bool:
         """The top cover is on the pack: no cover part of the plan is recorded removed (the
