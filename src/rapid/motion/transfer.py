@@ -64,6 +64,9 @@ LEAVE_LIFTS_M = (0.05, 0.02, 0.10)
 """How far up the TCP goes, in turn, to leave (or reach) a configuration resting on a head: the
 hover height first, from which transfers run as between hover poses [m]."""
 _STILL = 1e-9
+TOUCH_M = 0.003
+"""The end of a task's approach check above the head's estimate: below it the force-mode descent
+touches the head [m]."""
 HEADS_ZONE_M = 0.012
 """The layer above the cover the fastener heads stand in (the tallest 10 mm, plus 2 mm) [m]:
 free motion keeps the margin from its top; only a contact pose and the lines along a fastener's
@@ -356,9 +359,13 @@ class CellMotion:
         return self.path_ok(path, resting=True)
 
     def task_ok(self, q_hover: np.ndarray, T_contact: np.ndarray) -> bool:
-        """The task from `q_hover` stays free: the line down to the contact pose and the contact
-        (the socket on the head: near the cover is accepted there, see the module docstring)."""
-        path = self.line_path(q_hover, T_contact)
+        """The task from `q_hover` stays free: the line down to `TOUCH_M` above the contact pose
+        (the socket near the cover is accepted there, see the module docstring); the last
+        millimetres are the force-mode touch onto the head, which stops where the head is (an
+        estimate a millimetre or two low would otherwise put the socket into the sheet)."""
+        T_end = np.asarray(T_contact, dtype=float).copy()
+        T_end[:3, 3] -= TOUCH_M * T_end[:3, 2]
+        path = self.line_path(q_hover, T_end)
         return path is not None and self.path_ok(path, resting=True)
 
     def neighbourhood_ok(self, q: np.ndarray, reach_m: float) -> bool:
