@@ -3,7 +3,8 @@ trial (`rapid.campaign.overhead`) and to test the runner without a twin.
 
 `probe_trial(ProbeConfig(seed, iterations))` draws from a seeded generator and reduces it
 `iterations` times (CPU-bound, ~1 ms per 20 iterations on a desktop core); its result depends
-on the seed and the iterations only. `journal_dir`, when set, gets one empty file per execution
+on the seed and the iterations only. `environment_trial(names)` returns those environment
+variables as the trial sees them (what a worker's thread limits are). `journal_dir`, when set, gets one empty file per execution
 (`<key>.<pid>.<n>`), so a test can count how often each trial really ran.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ProbeConfig", "probe_trial"]
+__all__ = ["ProbeConfig", "probe_trial", "environment_trial"]
 
 
 @dataclass(frozen=True)
@@ -40,3 +41,7 @@ def probe_trial(cfg: ProbeConfig) -> dict:
         x = np.sin(x) * 1.0001 + 0.01
         acc += float(x @ x)
     return {"seed": cfg.seed, "value": acc, "first": float(x[0])}
+
+
+def environment_trial(names: tuple[str, ...]) -> dict:
+    return {name: os.environ.get(name) for name in names}

@@ -56,6 +56,8 @@ _SINGLE_THREAD_ENV = {
     "MKL_NUM_THREADS": "1",
     "NUMBA_NUM_THREADS": "1",
     "LP_NUM_THREADS": "1",  # Mesa llvmpipe, the off-screen renderer without a GPU
+    # ONNX Runtime's own pool (the detector) ignores the variables above; its idle threads spin
+    "RAPID_INFERENCE_THREADS": "1",
 }
 
 

@@ -79,7 +79,8 @@ class OnnxDetector(Detector):
         score_threshold: minimum class probability kept (default 0.25).
         iou_threshold: NMS IoU threshold within a class (default 0.5).
         max_detections: cap on detections per image.
-        threads: ONNX Runtime intra-op threads (None: its default).
+        threads: ONNX Runtime intra-op threads (None: `RAPID_INFERENCE_THREADS` if set, e.g. by
+            a campaign's workers, else ONNX Runtime's default, one per physical core).
     """
 
     def __init__(
@@ -105,8 +106,12 @@ class OnnxDetector(Detector):
         if not 0.0 < iou_threshold <= 1.0:
             raise ValidationError(f"must be in (0, 1], got {iou_threshold}", path="iou_threshold")
         opts = ort.SessionOptions()
+        threads = threads or _threads_from_env()
         if threads:
             opts.intra_op_num_threads = int(threads)
+        if threads == 1:
+            # no pool to spin: its idle threads would busy-wait on the cores other trials need
+            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         opts.log_severity_level = 3
         self.path = path
         self._session = ort.InferenceSession(
@@ -158,3 +163,16 @@ class OnnxDetector(Detector):
         xyxy[:, [1, 3]] = np.clip(xyxy[:, [1, 3]], 0, h)
         idx = batched_nms(xyxy, score, cls, self.iou_threshold)[: self.max_detections]
         return [Detection2D(labels[int(cls[i])], xyxy[i].copy(), float(score[i])) for i in idx]
+
+
+INFERENCE_THREADS_ENV = "RAPID_INFERENCE_THREADS"
+
+
+def _threads_from_env() -> int | None:
+    raw = os.environ.get(INFERENCE_THREADS_ENV, "").strip()
+    if not raw:
+        return None
+    if not raw.isdigit() or int(raw) < 1:
+        raise ConfigError(f"{INFERENCE_THREADS_ENV} must be a positive integer, got {raw!r}")
+    return int(raw)
+

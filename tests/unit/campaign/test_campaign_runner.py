@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from rapid.campaign import Trial, read_records, run_campaign
-from rapid.campaign.probe import ProbeConfig, probe_trial
+from rapid.campaign.probe import ProbeConfig, environment_trial, probe_trial
 from rapid.errors import ValidationError
 
 SRC = str(Path(__file__).resolve().parents[3] / "src")
@@ -39,6 +39,14 @@ def test_processes_give_byte_identical_rows_in_trial_order(tmp_path):
     held = read_records(tmp_path / "p.jsonl")
     assert sorted(held) == sorted(t.key for t in trials)
     assert all(held[r.key].result == r.result for r in serial.records)
+
+
+def test_workers_run_each_trial_on_one_thread_the_detector_included():
+    names = ("OMP_NUM_THREADS", "LP_NUM_THREADS", "RAPID_INFERENCE_THREADS")
+    trials = [Trial(f"env/{k}", environment_trial, names) for k in range(2)]
+    res = run_campaign(trials, workers=2, progress=False)
+    assert res.backend == "processes"
+    assert all(r.result == dict.fromkeys(names, "1") for r in res.records)
 
 
 def test_ray_local_gives_the_same_rows():
@@ -118,7 +126,7 @@ def test_a_campaign_killed_with_sigkill_resumes_without_redoing_finished_trials(
     script = textwrap.dedent(
         f"""
         from rapid.campaign import Trial, run_campaign
-        from rapid.campaign.probe import ProbeConfig, probe_trial
+        from rapid.campaign.probe import ProbeConfig, environment_trial, probe_trial
         trials = [Trial(f"probe/{{k}}", probe_trial, ProbeConfig(k, {iterations},
                   journal_dir={str(journal)!r})) for k in range({n})]
         run_campaign(trials, workers=2, progress=False, results_path={str(path)!r})

@@ -69,3 +69,14 @@ def test_bad_images_backends_and_weights_are_refused(tmp_path) -> None:
         load_detector("ultralytics", str(tmp_path / "missing.pt"))
     with pytest.raises(ConfigError, match="not found"):
         load_detector("onnx", str(tmp_path / "missing.onnx"))
+
+
+def test_inference_threads_from_the_environment_are_checked(monkeypatch) -> None:
+    from rapid.perception.onnx_detector import INFERENCE_THREADS_ENV, OnnxDetector
+
+    monkeypatch.setenv(INFERENCE_THREADS_ENV, "two")
+    with pytest.raises(ConfigError, match=INFERENCE_THREADS_ENV):
+        OnnxDetector()
+    monkeypatch.setenv(INFERENCE_THREADS_ENV, "1")
+    det = OnnxDetector()
+    assert det.detect(np.zeros((*det.input_hw, 3), np.uint8)) == []
