@@ -109,9 +109,9 @@ class OnnxDetector(Detector):
         threads = threads or _threads_from_env()
         if threads:
             opts.intra_op_num_threads = int(threads)
-        if threads == 1:
-            # no pool to spin: its idle threads would busy-wait on the cores other trials need
-            opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        # idle pool threads would busy-wait on the cores the renderer, the twin and other trials
+        # need: inference took 0.89 s spinning vs 0.47 s not, with another process on each core
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         opts.log_severity_level = 3
         self.path = path
         self._session = ort.InferenceSession(
