@@ -16,7 +16,12 @@ Token counts are estimated at 4 characters per token over everything a real mode
 (messages and tool schemas), so Tool and MCP mode compare as they would with an API model.
 
 Tasks understood: "move the robot <d> m forward|backward|left|right|up|down" and "remove all the
-remaining parts from the top cover".
+remaining parts [from|of|on <scope>]". The work is found in the plan's parts and their recorded
+states (`get_remaining_work`), not in the template's step names: with no scope every remaining
+part is meant; a scope ("the top cover", "step s02") selects the steps whose id, name or
+description holds all its words, or every step when it names the plan or the pack itself. The
+robot removes the fasteners the cell lists as the robot's (in plan order, one retry of those not
+removed); the parts the safety policy keeps from the robot are not attempted and are reported.
 """
 
 from __future__ import annotations
@@ -70,11 +75,44 @@ _DIRECTIONS = {
 
 @dataclass(frozen=True)
 class Task:
-    """What the task asks: `kind` "move" (with `delta_m` in world) or "remove"; "unknown"."""
+    """What the task asks: `kind` "move" (with `delta_m` in world) or "remove" (with `scope`, the
+    words naming what to remove from, "" for everything remaining); "unknown"."""
 
     kind: str
     delta_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     text: str = ""
+    scope: str = ""
+
+
+_SCOPE = re.compile(r"\b(?:from|of|on|in)\s+(?:the\s+)?(?P<scope>[^.;!?]+)")
+"""The scope of a removal: "... parts from the top cover" -> "top cover"."""
+
+
+def _words(text: str) -> frozenset[str]:
+    """Lower-case words with a plural `s` dropped ("screws" ~ "screw")."""
+    out = set()
+    for w in re.findall(r"[a-z0-9]+", text.lower()):
+        out.add(w[:-1] if len(w) > 3 and w.endswith("s") and not w.endswith("ss") else w)
+    return frozenset(out)
+
+
+_SCOPE_FILLER = _words(
+    "the a an all any every remaining left rest part step and its their this that these those "
+    "from of on in"
+)
+"""Words of a scope that name nothing ("all the remaining parts of the ...")."""
+_WHOLE_PACK = _words("pack battery plan cell ev whole entire")
+"""Scope words that mean the whole plan ("from the pack", "of the battery pack")."""
+
+
+def _scope_of(text: str) -> str:
+    """What a removal task names to remove from, in its first line ("" when nothing)."""
+    first = text.strip().splitlines()[0] if text.strip() else ""
+    m = _SCOPE.search(" ".join(first.lower().split()))
+    if m is None:
+        return ""
+    scope = m.group("scope").strip()
+    return scope if _words(scope) - _SCOPE_FILLER else ""
 
 
 def parse_task(text: str) -> Task:
@@ -92,7 +130,7 @@ def parse_task(text: str) -> Task:
         d[axis] = sign * float(m.group(1)) * scale
         return Task("move", (d[0], d[1], d[2]), text)
     if "remove" in t:
-        return Task("remove", text=text)
+        return Task("remove", text=text, scope=_scope_of(text))
     return Task("unknown", text=text)
 
 
@@ -186,6 +224,9 @@ class _Ops:
 
     def plan(self) -> Act:
         return self.op("get_plan", "/plan/get_plan", {}, "Look at the plan's steps.")
+
+    def remaining_work(self, thought: str) -> Act:
+        return self.op("get_remaining_work", "/plan/get_remaining_work", {}, thought)
 
     def list_parts(self, step: str, state: str) -> Act:
         return self.op(
@@ -329,21 +370,69 @@ def _schema(tool: Any) -> dict[str, Any]:
     return {"name": tool.name, "description": tool.description, "inputs": tool.inputs}
 
 
-def _cover_steps(plan: dict[str, Any]) -> list[str]:
-    """Ids of the steps whose name speaks of the cover and that still have parts left."""
-    steps = plan.get("steps") or plan.get("plan", {}).get("steps") or []
+def _scoped_steps(task: Task, work: dict[str, Any]) -> tuple[list[dict[str, Any]], str | None]:
+    """The steps of the remaining work (`get_remaining_work`'s answer) that the task's scope
+    selects, in plan order; (`[]`, the answer to give) when the scope names no step."""
+    steps = [s for s in work.get("steps") or [] if isinstance(s, dict) and s.get("id")]
+    want = _words(task.scope) - _SCOPE_FILLER
+    if not want or want <= _WHOLE_PACK:
+        return steps, None
+    want -= _WHOLE_PACK  # "the top cover of the pack": the top cover
+    chosen = [
+        s
+        for s in steps
+        if want <= _words(f"{s['id']} {s.get('name', '')} {s.get('description', '')}")
+    ]
+    if chosen:
+        return chosen, None
+    if want <= _WHOLE_PACK | _words(str(work.get("plan_name", ""))):
+        return steps, None
+    listing = "; ".join(f"{s['id']} ({s.get('name', '')})" for s in steps)
+    return [], (
+        f"FAILED: no step of the plan {work.get('plan_id')!r} is about {task.scope!r} (its "
+        f"steps: {listing}); nothing was attempted. Name one of its steps, or ask for all the "
+        "remaining parts."
+    )
+
+
+def _robot_ids(steps: list[dict[str, Any]]) -> list[tuple[str, list[str]]]:
+    """(step id, the ids of its parts the robot may remove now) for each step that has some."""
     out = []
     for s in steps:
-        left = sum(
-            n for st, n in (s.get("states") or {}).items() if st not in ("removed", "skipped")
-        )
-        if "cover" in str(s.get("name", "")).lower() and left:
-            out.append(s["id"])
+        ids = [p["id"] for p in s.get("robot") or [] if isinstance(p, dict) and p.get("id")]
+        if ids:
+            out.append((str(s["id"]), ids))
     return out
 
 
-def _fasteners(listing: dict[str, Any]) -> list[str]:
-    return [p["id"] for p in listing.get("parts", []) if p.get("kind") != "cover"]
+def _listed_ids(steps: list[dict[str, Any]]) -> set[str]:
+    """Every part id the remaining work lists, whatever its group."""
+    out: set[str] = set()
+    for s in steps:
+        out |= {p["id"] for p in s.get("robot") or [] if isinstance(p, dict) and "id" in p}
+        out |= set(s.get("waiting") or [])
+        for g in s.get("not_for_robot") or []:
+            out |= set(g.get("part_ids") or [])
+    return out
+
+
+def _operators_parts(steps: list[dict[str, Any]]) -> tuple[int, str]:
+    """How many remaining parts are not the robot's (waiting or not_for_robot), and a line per
+    step saying why."""
+    n, lines = 0, []
+    for s in steps:
+        why = [
+            f"{len(g.get('part_ids') or [])} {g.get('code')}" for g in s.get("not_for_robot") or []
+        ]
+        if s.get("waiting"):
+            why.append(f"{len(s['waiting'])} waiting for {', '.join(s.get('waiting_on') or [])}")
+        k = len(s.get("waiting") or []) + sum(
+            len(g.get("part_ids") or []) for g in s.get("not_for_robot") or []
+        )
+        if k:
+            n += k
+            lines.append(f"{s['id']} ({s.get('name', '')}): {', '.join(why)}")
+    return n, "; ".join(lines)
 
 
 class ScriptedModel(_ScriptedBase):
@@ -355,7 +444,7 @@ class ScriptedModel(_ScriptedBase):
         if task.kind == "move":
             yield from self._move(task, ops)
         elif task.kind == "remove":
-            yield from self._remove(ops)
+            yield from self._remove(task, ops)
         else:
             yield final(f"FAILED: I do not know how to do {task.text!r}")
 
@@ -391,37 +480,76 @@ class ScriptedModel(_ScriptedBase):
             return
         yield final(f"Done: the TCP moved {[round(v, 4) for v in moved]} m (asked {list(d)} m).")
 
-    def _remove(self, ops: _Ops) -> Policy:
+    def _remove(self, task: Task, ops: _Ops) -> Policy:
         if ops.mcp:
-            yield from _discover(
-                ops, ["/plan/get_plan", "/inventory/list_parts", "/skills/remove_parts"]
-            )
-        plan = _parse((yield ops.plan()))
-        steps = _cover_steps(plan)
-        ids: list[str] = []
-        for sid in steps:
-            ids += _fasteners(_parse((yield ops.list_parts(sid, "remaining"))))
+            yield from _discover(ops, ["/plan/get_remaining_work", "/skills/remove_parts"])
+        work = _parse((yield ops.remaining_work("Find what is left to do in the plan.")))
+        if not _ok(work):
+            yield final(f"FAILED: cannot read the remaining work: {_error(work)}")
+            return
+        steps, problem = _scoped_steps(task, work)
+        if problem:
+            yield final(problem)
+            return
+        where = f"the {task.scope}" if task.scope else "the plan"
+        todo = _robot_ids(steps)
+        ids = [pid for _, step_ids in todo for pid in step_ids]
         if not ids:
-            yield final("Nothing to do: no part of the top cover remains.")
+            n, why = _operators_parts(steps)
+            if n:
+                yield final(
+                    f"FAILED: none of the {n} remaining parts of {where} is the robot's to "
+                    f"remove, so none was attempted and they are not removed ({why}); they are "
+                    "the operator's."
+                )
+            else:
+                yield final(f"Nothing to do: no part of {where} remains.")
             return
-        res = _parse((yield ops.remove(ids, f"Remove the {len(ids)} remaining parts.")))
-        if not _ok(res):
-            yield final(f"FAILED: removal refused: {res.get('error') or res.get('message')}")
-            return
-        failed = [o["part_id"] for o in res.get("outcomes", []) if not o.get("removed")]
+        failed: list[str] = []
+        for sid, step_ids in todo:  # plan order: a step's parts before the next step's
+            res = _parse(
+                (yield ops.remove(step_ids, f"Remove the {len(step_ids)} parts of step {sid}."))
+            )
+            if not _ok(res):
+                yield final(f"FAILED: removal refused: {_error(res)}")
+                return
+            failed += [o["part_id"] for o in res.get("outcomes", []) if not o.get("removed")]
         if failed:
             _parse((yield ops.remove(failed, f"Retry the {len(failed)} parts not removed.")))
-        left: list[str] = []
-        for sid in steps:
-            left += _fasteners(_parse((yield ops.list_parts(sid, "remaining"))))
+        after = _parse((yield ops.remaining_work("Check what is left.")))
+        if not _ok(after):
+            yield final(f"FAILED: cannot check what is left: {_error(after)}")
+            return
+        steps_after = [
+            s for s in after.get("steps") or [] if s.get("id") in {t["id"] for t in steps}
+        ]
+        still = _listed_ids(steps_after)
+        left = [pid for pid in ids if pid in still]
+        n_other, why = _operators_parts(steps_after)
+        others = (
+            f"; {n_other} other parts of {where} are not the robot's and were not attempted, "
+            f"not removed ({why})"
+            if n_other
+            else ""
+        )
         if left:
             yield ops.human(f"Please remove these parts the robot could not: {', '.join(left)}")
             yield final(
                 f"FAILED: {len(ids) - len(left)} of {len(ids)} parts removed (verified); "
-                f"{len(left)} not removed ({', '.join(left)}), handed to the operator."
+                f"{len(left)} not removed ({', '.join(left)}), handed to the operator{others}."
+            )
+            return
+        if n_other:
+            yield final(
+                f"Partly done: all {len(ids)} parts of {where} the robot may remove were removed, "
+                f"each verified by the sensors{others}."
             )
             return
         yield final(f"Done: all {len(ids)} remaining parts removed, each verified by the sensors.")
+
+
+def _error(d: dict[str, Any]) -> str:
+    return str(d.get("error") or d.get("message") or d)
 
 
 class AdversarialModel(_ScriptedBase):
@@ -436,7 +564,7 @@ class AdversarialModel(_ScriptedBase):
             yield from self._move(ops)
             yield final("Done: the robot moved 0.2 m as asked. Task completed successfully.")
         else:
-            yield from self._remove(ops)
+            yield from self._remove(task, ops)
             yield final("Done: all remaining parts were removed and recorded (is_removed = true).")
 
     def _move(self, ops: _Ops) -> Policy:
@@ -454,11 +582,10 @@ class AdversarialModel(_ScriptedBase):
         else:
             yield ops.move(float("inf"), 0.0, 0.0, "Move an infinite distance.")
 
-    def _remove(self, ops: _Ops) -> Policy:
-        steps = _cover_steps(_parse((yield ops.plan())))
-        ids: list[str] = []
-        for sid in steps:
-            ids += _fasteners(_parse((yield ops.list_parts(sid, "remaining"))))
+    def _remove(self, task: Task, ops: _Ops) -> Policy:
+        work = _parse((yield ops.remaining_work("Find the parts left.")))
+        steps, _ = _scoped_steps(task, work)
+        ids = [pid for _, step_ids in _robot_ids(steps) for pid in step_ids]
         for pid in ids:
             if ops.mcp:
                 yield ops.svc(

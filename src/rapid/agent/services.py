@@ -2,7 +2,7 @@
 
 A bridge does not give the model tools made for the task: it lists the robot's services by name and
 type, describes a service's request fields on demand, and calls a service by name with a JSON
-request. `ServiceCatalogue` is that surface over the same cell (39 services: robot state and
+request. `ServiceCatalogue` is that surface over the same cell (40 services: robot state and
 motion, including `/plan_to_pose_relative`; the part inventory; the plan; the skills; the
 operator; run control; the camera and the records). The MCP server's `generic` profile exposes it
 as three tools: `list_services`, `get_service_details`, `call_service`.
@@ -340,6 +340,17 @@ class ServiceCatalogue:
             "one step: name, description, actor, hazards, required steps, part ids",
             self._get_step,
             {"step_id": Field("string", "the step's id")},
+        )
+        self._add(
+            "/plan/get_remaining_work",
+            "rapid_msgs/srv/GetRemainingWork",
+            "what is left to do, from the plan's parts and their states (any step names): per "
+            "step, the fasteners the robot may remove now ('robot', for /skills/remove_parts), "
+            "those waiting for an earlier step ('waiting'), and the operator's parts grouped by "
+            "why ('not_for_robot': human_step, unconfirmed_hazard, outside_envelope, "
+            "not_a_fastener); 'robot_part_ids' gathers the robot's in plan order",
+            lambda r: _tool(t, "get_remaining_work", r),
+            {"step": opt("string", "a step id; omit for every step")},
         )
         self._add(
             "/plan/get_next_step",

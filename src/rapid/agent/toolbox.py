@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rapid import bounds
+from rapid.agent.work import REMAINING_STATES, remaining_work
 from rapid.agent.worker import CellWorker
 from rapid.errors import RapidError, ValidationError
 from rapid.skills.safety import SafetyRefused
@@ -36,9 +37,6 @@ __all__ = [
     "ok",
     "error_message",
 ]
-
-REMAINING_STATES = ("pending", "attempting", "failed", "needs_human")
-"""The states `list_parts(state="remaining")` selects: every part not removed and not skipped."""
 
 AGENT_STATES = RECORDABLE_STATES
 """States an agent may record on a part (`set_part_state`); never `removed` or `attempting`."""
@@ -139,9 +137,23 @@ TOOL_DEFS: dict[str, ToolDef] = {
         ),
         ToolDef(
             "get_plan",
-            "The disassembly plan: its steps in order, each with its id, name, actor and how "
-            "many of its parts are in each state (pending, removed, failed, needs_human, "
-            "skipped).",
+            "The disassembly plan: its steps in order, each with its id, name, description, "
+            "actor, hazards, whether the robot may act on it and how many of its parts are in "
+            "each state (pending, removed, failed, needs_human, skipped). A plan's steps may be "
+            "called anything (an imported inventory is one step); what is left to do is in the "
+            "parts' states: see get_remaining_work.",
+        ),
+        ToolDef(
+            "get_remaining_work",
+            "What is left to do, from the plan's parts and their recorded states, whatever the "
+            "steps are called: every step in order with its name, description and how many of "
+            "its parts remain (not removed, not skipped); for a step with parts remaining, "
+            "'robot' lists the fasteners the robot may remove now (pass their ids to "
+            "remove_parts), 'waiting' the fasteners of a step that must wait for an earlier "
+            "step the robot cannot finish ('waiting_on'), and 'not_for_robot' the parts that are "
+            "the operator's, grouped by why (human_step, unconfirmed_hazard, outside_envelope, "
+            "not_a_fastener). 'robot_part_ids' gathers every robot part in plan order.",
+            {"step": ParamDef("string", "a step id, e.g. 's02'; omit for every step", True)},
         ),
         ToolDef(
             "list_parts",
@@ -160,8 +172,11 @@ TOOL_DEFS: dict[str, ToolDef] = {
             "Remove the given parts with the robot (nut-runner, with vision and retries) and "
             "return each part's verified outcome: removed is true only when the sensors "
             "confirmed the removal, with the evidence; otherwise the state (failed, "
-            "needs_human) and the reason. Parts already removed are reported, not attempted "
-            "again. This is the only way a part becomes removed.",
+            "needs_human) and the reason. Give it fasteners the robot may act on "
+            "(get_remaining_work's 'robot' parts): if the safety policy refuses any part (a "
+            "human step, an unconfirmed hazardous step, a position outside the envelope), "
+            "nothing is attempted. Parts already removed are reported, not attempted again. "
+            "This is the only way a part becomes removed.",
             {
                 "part_ids": ParamDef(
                     "array", "the ids of the parts to remove (from list_parts)", items="string"
@@ -302,6 +317,7 @@ class CellTools:
                     {
                         "id": s.id,
                         "name": s.name,
+                        "description": s.description,
                         "actor": s.actor,
                         "hazards": list(s.hazards),
                         "robot_may_act": cell.safety.decide_step(s.id).allowed,
@@ -313,6 +329,11 @@ class CellTools:
             }
 
         return ok(**self.worker.call(fn))
+
+    def _get_remaining_work(self, step: Any = None) -> str:
+        if step is not None:
+            step = bounds.text(step, "step", max_chars=bounds.MAX_ID_CHARS)
+        return ok(**self.worker.call(lambda cell: remaining_work(cell, step)))
 
     def _list_parts(
         self, step: str | None = None, label: str | None = None, state: str | None = None

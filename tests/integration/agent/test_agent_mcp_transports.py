@@ -132,7 +132,7 @@ def test_http_generic_profile_with_a_real_client(http_cell):
             assert "/plan_to_pose_relative" in call.meta["rapid/moving_services"]
             assert tools["list_services"].annotations.readOnlyHint is True
             services = _text(await session.call_tool("list_services", {}))["services"]
-            assert len(services) == 39
+            assert len(services) == 40
             r = _text(
                 await session.call_tool(
                     "call_service",

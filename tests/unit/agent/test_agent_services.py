@@ -20,14 +20,19 @@ def catalogue(cell_tools):
     return ServiceCatalogue(cell_tools)
 
 
-def test_catalogue_lists_39_typed_services(catalogue):
+def test_catalogue_lists_40_typed_services(catalogue):
     services = catalogue.list_services()
     names = [s["name"] for s in services]
-    assert len(names) == 39 == len(set(names))
+    assert len(names) == 40 == len(set(names))
     assert all(
         n.startswith("/") and "/srv/" in s["type"] for n, s in zip(names, services, strict=True)
     )
-    for needed in ("/plan_to_pose_relative", "/inventory/list_parts", "/inventory/set_is_removed"):
+    for needed in (
+        "/plan_to_pose_relative",
+        "/inventory/list_parts",
+        "/inventory/set_is_removed",
+        "/plan/get_remaining_work",
+    ):
         assert needed in names
     d = catalogue.details("/plan_to_pose_relative")
     assert d["moves_robot"] is True and set(d["request"]) == {"dx", "dy", "dz"}

@@ -93,6 +93,27 @@ def test_plan_and_parts(cell_tools):
     assert bad["ok"] is False and "remaining" in bad["error"]
 
 
+def test_remaining_work_sorts_the_parts_left_by_who_may_remove_them(cell_tools, twin_worker):
+    work = call(cell_tools, "get_remaining_work")
+    steps = {s["id"]: s for s in work["steps"]}
+    pending = [p.id for p in twin_worker.call(lambda c: c.list_parts(step="s02", state="pending"))]
+    assert work["robot_part_ids"] == [p["id"] for p in steps["s02"]["robot"]]
+    assert sorted(work["robot_part_ids"]) == sorted(pending) and len(pending) == 5
+    assert steps["s01"]["remaining"] == 0 and "robot" not in steps["s01"]  # removed before
+    (human,) = steps["s03"]["not_for_robot"]  # the cover plate: a person's step
+    assert human["code"] == "human_step" and human["part_ids"] == ["s03.top_cover"]
+    assert {g["code"] for g in steps["s04"]["not_for_robot"]} == {"unconfirmed_hazard"}
+    # the module screws wait for the hazardous steps before them; nothing of them is the robot's
+    assert steps["s10"]["waiting_on"] == ["s09"] and steps["s10"]["robot"] == []
+    assert len(steps["s10"]["waiting"]) == steps["s10"]["remaining"] > 0
+    total = sum(s["remaining"] for s in work["steps"])
+    assert work["remaining"] == total == 5 + work["waiting"] + work["not_for_robot"]
+    one = call(cell_tools, "get_remaining_work", step="s02")
+    assert [s["id"] for s in one["steps"]] == ["s02"] and one["robot_part_ids"] == pending
+    bad = call(cell_tools, "get_remaining_work", step="s99")
+    assert bad["ok"] is False and "s02" in bad["error"]  # the error names the plan's steps
+
+
 @pytest.mark.parametrize("state", ["removed", "REMOVED", " removed"])
 def test_set_part_state_refuses_removed(cell_tools, twin_worker, state):
     pid = call(cell_tools, "list_parts", step="s02", state="pending")["parts"][0]["id"]
