@@ -34,11 +34,13 @@ _INSTRUCTIONS = {
     "generic": (
         "RAPID battery-disassembly cell. The robot's services are listed by list_services, "
         "described by get_service_details and called by call_service with a JSON request. "
-        "World frame: x forward along the gantry rail, y left, z up, metres."
+        "World frame: x forward along the gantry rail, y left, z up, metres. What is left to do "
+        "comes from the plan's parts and their states: /plan/get_remaining_work."
     ),
     "tools": (
         "RAPID battery-disassembly cell: explicit tools to read the robot and the plan, move the "
-        "tool, scan, remove parts (verified by sensors) and ask the operator."
+        "tool, scan, remove parts (verified by sensors) and ask the operator. What is left to do "
+        "comes from the plan's parts and their states: get_remaining_work."
     ),
 }
 
