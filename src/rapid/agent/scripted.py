@@ -506,14 +506,18 @@ class ScriptedModel(_ScriptedBase):
                 yield final(f"Nothing to do: no part of {where} remains.")
             return
         failed: list[str] = []
+        removed = 0
         for sid, step_ids in todo:  # plan order: a step's parts before the next step's
             res = _parse(
                 (yield ops.remove(step_ids, f"Remove the {len(step_ids)} parts of step {sid}."))
             )
             if not _ok(res):
-                yield final(f"FAILED: removal refused: {_error(res)}")
+                before = f" ({removed} parts of earlier steps removed)" if removed else ""
+                yield final(f"FAILED: removal refused for step {sid}{before}: {_error(res)}")
                 return
-            failed += [o["part_id"] for o in res.get("outcomes", []) if not o.get("removed")]
+            outcomes = res.get("outcomes", [])
+            removed += sum(1 for o in outcomes if o.get("removed"))
+            failed += [o["part_id"] for o in outcomes if not o.get("removed")]
         if failed:
             _parse((yield ops.remove(failed, f"Retry the {len(failed)} parts not removed.")))
         after = _parse((yield ops.remaining_work("Check what is left.")))
