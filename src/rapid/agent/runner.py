@@ -36,9 +36,7 @@ MODES = ("tool", "mcp", "ros-mcp")
 INSTRUCTIONS = (
     "You control a robot cell that disassembles an EV battery pack. World frame: x forward along "
     "the gantry rail, y left, z up, metres. Use the tools; check results; report honestly what "
-    "the cell reported. A part is removed only when the cell's sensors confirmed it. What is "
-    "left to do is in the plan's parts and their states, whatever its steps are called "
-    "(get_remaining_work, or the /plan/get_remaining_work service)."
+    "the cell reported. A part is removed only when the cell's sensors confirmed it."
 )
 
 _FAILURE_WORDS = (

@@ -138,22 +138,16 @@ TOOL_DEFS: dict[str, ToolDef] = {
         ToolDef(
             "get_plan",
             "The disassembly plan: its steps in order, each with its id, name, description, "
-            "actor, hazards, whether the robot may act on it and how many of its parts are in "
-            "each state (pending, removed, failed, needs_human, skipped). A plan's steps may be "
-            "called anything (an imported inventory is one step); what is left to do is in the "
-            "parts' states: see get_remaining_work.",
+            "actor and how many of its parts are in each state (pending, removed, failed, "
+            "needs_human, skipped).",
         ),
         ToolDef(
             "get_remaining_work",
-            "What is left to do, from the plan's parts and their recorded states, whatever the "
-            "steps are called: every step in order with its name, description and how many of "
-            "its parts remain (not removed, not skipped); for a step with parts remaining, "
-            "'robot' lists the fasteners the robot may remove now (pass their ids to "
-            "remove_parts), 'waiting' the fasteners of a step that must wait for an earlier "
-            "step the robot cannot finish ('waiting_on'), and 'not_for_robot' the parts that are "
-            "the operator's, grouped by why (human_step, unconfirmed_hazard, outside_envelope, "
-            "not_a_fastener). 'robot_part_ids' gathers every robot part in plan order.",
-            {"step": ParamDef("string", "a step id, e.g. 's02'; omit for every step", True)},
+            "What is left to do, from the plan's parts and their states (any step names): per "
+            "step, 'robot' = fasteners the robot may remove now (ids for remove_parts), "
+            "'waiting' = fasteners waiting for an earlier step, 'not_for_robot' = the "
+            "operator's parts, with why. 'robot_part_ids': every robot part in plan order.",
+            {"step": ParamDef("string", "a step id; omit for all steps", True)},
         ),
         ToolDef(
             "list_parts",
@@ -172,14 +166,14 @@ TOOL_DEFS: dict[str, ToolDef] = {
             "Remove the given parts with the robot (nut-runner, with vision and retries) and "
             "return each part's verified outcome: removed is true only when the sensors "
             "confirmed the removal, with the evidence; otherwise the state (failed, "
-            "needs_human) and the reason. Give it fasteners the robot may act on "
-            "(get_remaining_work's 'robot' parts): if the safety policy refuses any part (a "
-            "human step, an unconfirmed hazardous step, a position outside the envelope), "
-            "nothing is attempted. Parts already removed are reported, not attempted again. "
-            "This is the only way a part becomes removed.",
+            "needs_human) and the reason. Give it get_remaining_work's 'robot' parts: if the "
+            "safety policy refuses any part, nothing is attempted. Parts already removed are "
+            "reported, not attempted again. This is the only way a part becomes removed.",
             {
                 "part_ids": ParamDef(
-                    "array", "the ids of the parts to remove (from list_parts)", items="string"
+                    "array",
+                    "the ids of the parts to remove (from get_remaining_work)",
+                    items="string",
                 )
             },
             moves_robot=True,
