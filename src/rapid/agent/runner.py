@@ -15,6 +15,7 @@ benchmark's business (`rapid.agent.bench`), never the agent's claim.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,6 +30,7 @@ __all__ = [
     "claims_success",
     "ros_mcp_server",
     "with_rosbridge",
+    "step_record",
 ]
 
 MODES = ("tool", "mcp", "ros-mcp")
@@ -119,6 +121,7 @@ def run_agent(
     tools: CellTools | None = None,
     mcp_server: dict[str, Any] | Any | None = None,
     max_steps: int = 30,
+    on_step: Callable[[dict[str, Any]], None] | None = None,
 ) -> AgentRun:
     """Run `model` on `task`.
 
@@ -129,9 +132,12 @@ def run_agent(
             e.g. `{"url": ".../mcp", "transport": "streamable-http", "headers": {...}}` or an
             `mcp.StdioServerParameters`).
         max_steps: the agent's step budget.
+        on_step: called after each of the agent's steps with `step_record(step)` (its tool
+            calls, what they returned, an error), e.g. to stream them to the console.
     """
     from smolagents import LogLevel, ToolCallingAgent
 
+    callbacks = [] if on_step is None else [lambda step, agent=None: on_step(step_record(step))]
     if mode not in MODES:
         raise ValidationError(f"mode must be one of {MODES}, got {mode!r}", path="mode")
     if mode == "tool":
@@ -145,6 +151,7 @@ def run_agent(
             instructions=INSTRUCTIONS,
             verbosity_level=LogLevel.OFF,
             max_steps=max_steps,
+            step_callbacks=callbacks,
         )
         return _run(agent, task, max_steps)
     if mcp_server is None:
@@ -159,8 +166,28 @@ def run_agent(
             instructions=INSTRUCTIONS,
             verbosity_level=LogLevel.OFF,
             max_steps=max_steps,
+            step_callbacks=callbacks,
         )
         return _run(agent, task, max_steps)
+
+
+def step_record(step: Any) -> dict[str, Any]:
+    """One agent step as plain data: its number, tool calls (name, arguments), observations (what
+    the tools returned, at most 4,000 characters), an error, and whether it gave the final
+    answer."""
+    calls = [{"name": tc.name, "arguments": tc.arguments} for tc in (step.tool_calls or [])]
+    obs = getattr(step, "observations", None)
+    err = getattr(step, "error", None)
+    return {
+        "step": getattr(step, "step_number", None),
+        "tool_calls": calls,
+        "observations": None if obs is None else str(obs)[:4000],
+        "error": None if err is None else str(err)[:1000],
+        "final": bool(getattr(step, "is_final_answer", False)),
+        "output": None
+        if getattr(step, "action_output", None) is None
+        else str(step.action_output)[:2000],
+    }
 
 
 def with_rosbridge(task: str, url: str) -> str:

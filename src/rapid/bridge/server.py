@@ -11,20 +11,18 @@ does not stop the topics), at most `MAX_CALLS` at once per client.
 
 from __future__ import annotations
 
-import hmac
 import json
 import re
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import urlsplit
 
-from rapid.agent.http import is_loopback
 from rapid.bridge.frames import MAX_FRAME_BYTES
 from rapid.bridge.protocol import BridgeProtocol, ServiceBackend
 from rapid.bridge.topics import CellFeed
-from rapid.errors import ValidationError
+from rapid.guard import LOOPBACK_ORIGINS, Guard, check_bind
 
 __all__ = ["BridgeServer", "RunControlServices", "DEFAULT_PORT", "MAX_WIRE_BYTES", "MAX_CLIENTS"]
 
@@ -33,7 +31,6 @@ MAX_WIRE_BYTES = 4 * MAX_FRAME_BYTES
 MAX_CLIENTS = 32
 MAX_CALLS = 4
 TICK_S = 0.005
-_LOOPBACK_ORIGINS = ("http://127.0.0.1", "http://localhost", "http://[::1]")
 
 
 class RunControlServices:
@@ -89,20 +86,21 @@ class BridgeServer:
         token: str | None = None,
         allowed_origins: list[str] | None = None,
     ) -> None:
-        if not is_loopback(host) and not token:
-            raise ValidationError(
-                f"binding the bridge to {host!r} exposes a robot that moves: give an operator token "
-                "(--token-file or RAPID_OPERATOR_TOKEN), or bind to 127.0.0.1",
-                path="host",
-            )
-        if token is not None and len(token) < 16:
-            raise ValidationError("the operator token must be at least 16 characters", path="token")
+        check_bind(host, token, what="the bridge (a robot that moves)")
         self.services = services
         self.feed = feed
         self.host = host
         self.port = port
         self.token = token
         self.allowed_origins = [o.rstrip("/") for o in allowed_origins or []]
+        # the cell's one network guard (rapid.guard); a WebSocket cannot set headers from a page,
+        # so the token may come as ?token= too
+        self.guard = Guard(
+            host,
+            token=token,
+            allowed_origins=[*self.allowed_origins, *LOOPBACK_ORIGINS],
+            query_token=True,
+        )
         self._server: Any = None
         self._thread: threading.Thread | None = None
         self._clients = 0
@@ -155,37 +153,11 @@ class BridgeServer:
         response.headers["Content-Type"] = "application/json"
         return response
 
-    def _origin_allowed(self, origin: str) -> bool:
-        origin = origin.rstrip("/")
-        if origin in self.allowed_origins:
-            return True
-        for base in _LOOPBACK_ORIGINS:
-            if origin == base or (
-                origin.startswith(base + ":") and origin[len(base) + 1 :].isdigit()
-            ):
-                return True
-        return False
-
     def _guard(self, connection, request):
-        headers = request.headers
-        for name in ("Host", "Origin", "Authorization"):
-            if len(headers.get_all(name)) > 1:
-                return self._refuse(connection, 400, f"more than one {name} header")
-        origin = headers.get("Origin")
-        if origin is not None and not self._origin_allowed(origin):
-            return self._refuse(connection, 403, f"origin {origin[:100]!r} is not allowed")
-        host = (headers.get("Host") or "").rsplit(":", 1)[0].strip("[]")
-        if is_loopback(self.host) and host and not is_loopback(host):
-            return self._refuse(connection, 403, f"host {host[:100]!r} is not this server's")
-        if self.token is not None:
-            auth = headers.get("Authorization") or ""
-            given = auth[7:] if auth.lower().startswith("bearer ") else ""
-            if not given:
-                given = (parse_qs(urlsplit(request.path).query).get("token") or [""])[0]
-            if not given or not hmac.compare_digest(given.encode(), self.token.encode()):
-                return self._refuse(
-                    connection, 401, "an operator token is required (?token= or Bearer)"
-                )
+        url = urlsplit(request.path)
+        refusal = self.guard.check(request.headers.raw_items(), path=url.path, query=url.query)
+        if refusal is not None:
+            return self._refuse(connection, refusal.status, refusal.message)
         with self._lock:
             if self._clients >= MAX_CLIENTS:
                 return self._refuse(connection, 503, f"at most {MAX_CLIENTS} clients")

@@ -1,69 +1,95 @@
-"""`ConsoleServer`: the operator's web console, a small JSON API and one static page.
+"""`ConsoleServer`: the operator's web console (Starlette on uvicorn), the cell's cockpit.
 
 It sits on top of the skills, never on devices or tables (DESIGN: the console calls skills): it
 reads the records through the typed read view `rapid.skills.views.CellRecords` (its own read-only
-connection, so it may run in another process) and acts only through `WebOperator` (answers),
-`RunControl` (pause / resume / stop) and the safety policy (`rapid.skills.safety`: an operator's
-confirmation of a hazardous step). Without them it is a read-only view of a store.
+connection, so it may run in another process) and the run's device recording (`LiveFeed`), and
+acts only through `WebOperator` (answers), `RunControl` (pause / resume / stop), the safety policy
+(`rapid.skills.safety`: an operator's confirmation of a hazardous step), the step review
+(`rapid.skills.review`: reject a detection, add a fastener, approve a robot step) and the agent's
+chat (`ChatDesk`). Without them it is a read-only view of a store.
 
-API (JSON; errors are `{"error": "..."}` with a 4xx status and change nothing):
+Live: one watcher thread keeps every view current (`ConsoleState`) and `GET /api/stream` pushes
+each change to the page as Server-Sent Events; the JSON views below answer from the same cache.
 
-    GET  /api/status                 plan, steps with counts per state, latest run, control, operator
-    GET  /api/parts?step=&state=     parts in plan order (filters optional)
-    GET  /api/events?since=N&limit=  events after seq N, oldest first; without `since` the latest
+API (JSON; an error is `{"error": "..."}` with a 4xx / 5xx status and changes nothing):
+
+    GET  /api/status                 plan, pack size, steps (counts, safety, confirmation, times),
+                                     totals, latest run, control, operator, review, chat, live
+    GET  /api/parts?step=&state=     parts in plan order with position and who removed them
+    GET  /api/parts/<id>             one part's history and attempts
+    GET  /api/events?since=&limit=&run=&plan=&kind=&part=   the event log, filtered
     GET  /api/requests               the operator requests waiting for an answer
-    POST /api/requests/<id>          {"answer": "done", "operator": "A. Jensen"}: answer one (the
-                                     name, optional, is recorded as who confirmed)
-    POST /api/steps/<id>/confirm     {"operator": "A. Jensen"}: confirm a hazardous step's hazards
-                                     are under control ({"confirmed": false}: withdraw it)
+    GET  /api/detections             stored detections, drawn on the latest frame
+    GET  /api/camera                 the latest frame's index, size, time; /api/camera/frame.jpg
+    GET  /api/current                the attempts, the trace of the attempt in progress
+    GET  /api/attempts/<n>/trace     one attempt's current trace and judged signature
+    GET  /api/review                 the robot step waiting for the operator's approval
+    GET  /api/runs                   the plan's runs, the job's report and its plots
+    GET  /api/chat                   the agent chat's transcript
+    GET  /api/stream                 Server-Sent Events: each view when it changes, new events
+    POST /api/requests/<id>          {"answer": "done", "operator": "A. Jensen"}
+    POST /api/steps/<id>/confirm     {"operator": "A. Jensen"} (`"confirmed": false` withdraws)
     POST /api/control                {"action": "pause" | "resume" | "stop"}
+    POST /api/review/<step>/approve  {"operator": ...}; .../decline {"operator", "reason"}
+    POST /api/review/reject          {"detection_id": 17, "operator", "reason"}
+    POST /api/review/add             {"step", "position": [x, y] | "pixel": [u, v], "operator",
+                                     "reason"[, "label"]}
+    POST /api/chat                   {"instruction": "move the robot 0.05 m forward"}
 
-Safe by default, like the MCP server's HTTP transport: it binds 127.0.0.1 unless told otherwise; on
-the loopback interface a request whose `Host` is not the console's own is refused (403: a page
-elsewhere cannot reach it through DNS rebinding); a request whose `Origin`, when present, is not the
-console's own origin is refused (403); bound beyond the loopback interface it requires an operator
-token (`Authorization: Bearer <token>` on every API request, 401 without; starting without one is
-refused), and the page takes it once as `/?token=...`. POST bodies must be `application/json` (so
-another origin cannot post a plain form), at most 64 KiB, UTF-8, nested at most 8 deep, with no
-runaway number literal (`rapid.bounds`, checked before the parser: 413 / 400).
+Safe by default (`rapid.guard`, the rule the MCP server and the bridge share): it binds 127.0.0.1
+unless told otherwise; on loopback a request naming another `Host` is refused (403), so is an
+`Origin` other than the console's own (403); bound beyond loopback it requires an operator token
+(`Authorization: Bearer <token>` on every API request, or `?token=` for the event stream; 401
+without; starting without one is refused) and the page takes it once as `/?token=...`. Bodies
+must be `application/json` (415), at most 64 KiB (413), UTF-8, nested at most 8 deep, with no
+runaway number literal (400), all checked before any parser; an unknown route is a JSON 404, a
+method a route does not take a JSON 405 with `Allow`, a request the HTTP parser refuses a JSON 400.
 """
 
 from __future__ import annotations
 
-import hmac
+import asyncio
 import json
+import re
 import threading
-from collections.abc import Callable
-from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+import time
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
+
+import numpy as np
 
 from rapid import bounds
-from rapid.agent.http import is_loopback
+from rapid.cell.spec import CellSpec
 from rapid.errors import RapidError, ValidationError
+from rapid.guard import Guard, GuardMiddleware, check_bind
+from rapid.hmi.chat import ChatBusy, ChatDesk
+from rapid.hmi.live import LiveFeed
 from rapid.hmi.operator import WebOperator
+from rapid.hmi.state import ConsoleState, read_report
 from rapid.skills.control import RunControl
+from rapid.skills.review import StepReview
 from rapid.skills.safety import SafetyPolicy
 from rapid.skills.views import CellRecords
 
-__all__ = ["ConsoleServer", "MAX_BODY_BYTES", "CONTROL_ACTIONS"]
+__all__ = ["ConsoleServer", "MAX_BODY_BYTES", "MAX_JSON_DEPTH", "CONTROL_ACTIONS"]
 
 MAX_BODY_BYTES = 64 * 1024
+MAX_JSON_DEPTH = 8
 CONTROL_ACTIONS = ("pause", "resume", "stop")
 STATIC_DIR = Path(__file__).parent / "static"
 _STATIC = {
-    "/": ("index.html", "text/html; charset=utf-8"),
-    "/index.html": ("index.html", "text/html; charset=utf-8"),
-    "/static/app.js": ("app.js", "text/javascript; charset=utf-8"),
-    "/static/style.css": ("style.css", "text/css; charset=utf-8"),
+    "app.js": "text/javascript; charset=utf-8",
+    "views.js": "text/javascript; charset=utf-8",
+    "style.css": "text/css; charset=utf-8",
 }
 _STATES = CellRecords.states()
+_REPORT_FILE = re.compile(r"^[A-Za-z0-9_.-]{1,100}\.(png|json|md)$")
+KEEPALIVE_S = 10.0
+"""An idle event stream sends a comment this often [s] (a proxy or a client sees it alive)."""
 
 
 class _HttpError(Exception):
-    def __init__(self, status: HTTPStatus, message: str) -> None:
+    def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
         self.status = status
 
@@ -77,6 +103,11 @@ class ConsoleServer:
         operator: the session's `WebOperator` (None: no requests to answer).
         control: the session's `RunControl` (None: no run control).
         safety: the session's `SafetyPolicy` (None: confirmations are refused, view only).
+        review: the job's `StepReview` (None: robot steps start without review).
+        live: the run's `LiveFeed` (None: no camera frame, no current traces).
+        chat: a `ChatDesk` (None: no agent chat).
+        spec: the cell (the pack's size for the map; default: the research cell).
+        report_dir: where the job writes `report.json` and its plots (None: the store's folder).
         host, port: where to listen.
         token: the operator token (required unless `host` is a loopback address; >= 16 chars).
     """
@@ -89,35 +120,41 @@ class ConsoleServer:
         operator: WebOperator | None = None,
         control: RunControl | None = None,
         safety: SafetyPolicy | None = None,
+        review: StepReview | None = None,
+        live: LiveFeed | None = None,
+        chat: ChatDesk | None = None,
+        spec: CellSpec | None = None,
+        report_dir: str | Path | None = None,
         host: str = "127.0.0.1",
         port: int = 0,
         token: str | None = None,
     ) -> None:
-        if not is_loopback(host) and not token:
-            raise ValidationError(
-                f"serving the console on {host!r} exposes the cell (and, attached to a run, its "
-                "controls): give an operator token (--token-file or RAPID_OPERATOR_TOKEN), or "
-                "bind to 127.0.0.1",
-                path="host",
-            )
-        if token is not None and len(token) < 16:
-            raise ValidationError("the operator token must be at least 16 characters", path="token")
+        check_bind(host, token, what="the console (and, attached to a run, its controls)")
         self.token = token
-        self.loopback = is_loopback(host)
+        self.host = host
         self.records = CellRecords.open(store_path, plan_id)
         try:
             plan = self.records.plan()
-            if safety is not None and safety.plan_id != plan.id:
-                raise ValidationError(
-                    f"the safety policy is of plan {safety.plan_id!r}, the console shows "
-                    f"{plan.id!r}",
-                    path="safety",
-                )
+            for name, obj in (("safety", safety), ("review", review)):
+                if obj is not None and obj.plan_id != plan.id:
+                    raise ValidationError(
+                        f"the {name} object is of plan {obj.plan_id!r}, the console shows "
+                        f"{plan.id!r}",
+                        path=name,
+                    )
         except BaseException:
             self.records.close()
             raise
+        self.store_path = Path(store_path)
+        self.report_dir = Path(report_dir) if report_dir is not None else self.store_path.parent
         self.plan_id = plan.id
-        self._plan_info = {"id": plan.id, "name": plan.name, "battery_model": plan.battery_model}
+        self.spec = spec or CellSpec.default()
+        self._plan_info = {
+            "id": plan.id,
+            "name": plan.name,
+            "battery_model": plan.battery_model,
+            "pack_size_m": list(self.spec.battery.size_m),
+        }
         self._steps = [
             {"id": st.id, "name": st.name, "actor": st.actor, "hazards": list(st.hazards)}
             for st in plan.steps
@@ -126,45 +163,92 @@ class ConsoleServer:
         self.operator = operator
         self.control = control
         self.safety = safety
-        try:
-            self._httpd = _ConsoleHTTPServer((host, port), self)
-        except BaseException:
-            self.records.close()
-            raise
-        bound = self._httpd.server_address[1]
-        names = {host, "127.0.0.1", "localhost", "[::1]"} if self.loopback else {host}
-        self._hosts = {f"{h}:{bound}" for h in names}
+        self.review = review
+        self.live = live
+        self.chat = chat
+        self.state = self._build_state(plan)
+        self._closing = False
+        self._uv: Any = None
         self._thread: threading.Thread | None = None
+        self.port = port
+        self._sock = _bind(host, port)
+        self.port = int(self._sock.getsockname()[1])
 
     # ---- lifecycle ----------------------------------------------------------------------------
     @property
     def url(self) -> str:
-        host, port = self._httpd.server_address[:2]
-        return f"http://{host}:{port}/"
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{host}:{self.port}/"
 
-    def start(self) -> ConsoleServer:
-        """Serve in a background thread; returns self."""
-        if self._thread is None:
-            self._thread = threading.Thread(
-                target=self._httpd.serve_forever,
-                kwargs={"poll_interval": 0.05},  # shutdown() waits up to one interval
-                name="rapid-console",
-                daemon=True,
-            )
-            self._thread.start()
+    def _server(self):
+        import uvicorn
+
+        from rapid.hmi.app import JsonH11Protocol, build_app
+
+        app = GuardMiddleware(
+            build_app(self),
+            Guard(
+                self.host,
+                token=self.token,
+                same_origin=True,
+                query_token=True,
+                token_exempt=lambda path: not path.startswith("/api/"),
+            ),
+            max_body_bytes=MAX_BODY_BYTES,
+            max_depth=MAX_JSON_DEPTH,
+            require_json=True,
+        )
+        config = uvicorn.Config(
+            app,
+            log_level="warning",
+            lifespan="off",
+            http=JsonH11Protocol,
+            ws="none",
+            timeout_graceful_shutdown=2,
+            timeout_keep_alive=10,
+            backlog=2048,
+        )
+        return uvicorn.Server(config)
+
+    def start(self, timeout_s: float = 20.0) -> ConsoleServer:
+        """Serve in a background thread; returns self once it listens."""
+        if self._thread is not None:
+            return self
+        self.state.start()
+        self._uv = self._server()
+        self._thread = threading.Thread(
+            target=self._uv.run, kwargs={"sockets": [self._sock]}, name="rapid-console", daemon=True
+        )
+        self._thread.start()
+        t0 = time.monotonic()
+        while not self._uv.started:
+            if not self._thread.is_alive() or time.monotonic() - t0 > timeout_s:
+                self.close()
+                raise RapidError(f"the console did not start on {self.url}")
+            time.sleep(0.01)
         return self
 
     def serve_forever(self) -> None:
-        """Serve in this thread until `close()` (or Ctrl-C)."""
-        self._httpd.serve_forever()
+        """Serve in this thread until interrupted (Ctrl-C)."""
+        self.state.start()
+        self._uv = self._server()
+        try:
+            self._uv.run(sockets=[self._sock])
+        finally:
+            self._closing = True
+            self.state.close()
 
     def close(self) -> None:
-        """Stop serving and close the store connection (requests in flight are cut short)."""
+        """Stop serving (open event streams end) and close the store connection."""
+        self._closing = True
+        self.state.refresh(force=True)  # wakes the streams, which see `_closing` and end
+        if self._uv is not None:
+            self._uv.should_exit = True
         if self._thread is not None:
-            self._httpd.shutdown()
-            self._thread.join(timeout=5)
+            self._thread.join(timeout=10)
             self._thread = None
-        self._httpd.server_close()
+        self.state.close()
+        self._sock.close()
         self.records.close()
 
     def __enter__(self) -> ConsoleServer:
@@ -173,35 +257,75 @@ class ConsoleServer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ---- the API ------------------------------------------------------------------------------
-    def status(self) -> dict[str, Any]:
-        """`GET /api/status` (see the module docstring)."""
+    @property
+    def closing(self) -> bool:
+        return self._closing
+
+    # ---- the views (built by the watcher thread) ----------------------------------------------
+    def _build_state(self, plan) -> ConsoleState:
+        step_of = {pid: st.id for st in plan.steps for pid in st.part_ids}
+        state = ConsoleState(self.records, step_of=step_of)
+        op, ctl, rev, chat, live = self.operator, self.control, self.review, self.chat, self.live
+        state.sources = {
+            "control": lambda: None if ctl is None else (ctl.paused, ctl.stopped),
+            "operator": lambda: (
+                None if op is None else (tuple(r.id for r in op.pending()), len(op.answered))
+            ),
+            "review": lambda: None if rev is None else id(rev.pending()),
+            "chat": lambda: None if chat is None else chat.token(),
+            "frame": lambda: None if live is None else live.token()[0],
+            "current": lambda: None if live is None else live.token()[1] // 20,
+            "report": lambda: _mtime(self.report_dir / "report.json"),
+        }
+        store = {"store"}
+        state.views = {
+            "status": (self._status, frozenset(store | {"control", "operator", "review", "chat"})),
+            "parts": (self._parts_view, frozenset(store)),
+            "requests": (self._requests_view, frozenset({"operator"})),
+            "review": (self._review_view, frozenset(store | {"review"})),
+            "detections": (self._detections_view, frozenset(store | {"frame"})),
+            "camera": (self._camera_view, frozenset({"frame"})),
+            "current": (self._current_view, frozenset(store | {"current"})),
+            "runs": (self._runs_view, frozenset(store | {"report"})),
+            "chat": (self._chat_view, frozenset({"chat"})),
+        }
+        return state
+
+    def _status(self) -> dict[str, Any]:
         counts = self.records.step_counts()
+        times = self.state.step_times()
         steps = []
         for st in self._steps:
             decision = self.records.step_decision(st["id"])
             conf = decision.confirmation or (
                 self.records.confirmation(st["id"]) if st["hazards"] else None
             )
+            t = times.get(st["id"])
+            if t is not None and self.live is not None:
+                first = self.live.cell_of_wall(t["first_at"])
+                last = self.live.cell_of_wall(t["first_at"] + t["wall_s"])
+                t = {**t, "sim_s": round(last - first, 2)}
             steps.append(
                 {
                     **st,
                     "counts": counts.get(st["id"], {}),
                     "robot": decision.code.value,
                     "confirmation": None if conf is None else conf.as_dict(),
+                    "times": t,
                 }
             )
         totals: dict[str, int] = {}
         for c in counts.values():
             for state, n in c.items():
                 totals[state] = totals.get(state, 0) + n
-        run = self.records.latest_run()
+        runs = self.records.run_summaries()
         ctl = self.control
+        pending = None if self.review is None else self.review.pending()
         return {
             "plan": self._plan_info,
             "steps": steps,
             "totals": totals,
-            "run": None if run is None else run.as_dict(),
+            "run": runs[-1] if runs else None,
             "control": {
                 "attached": ctl is not None,
                 "state": None
@@ -213,325 +337,405 @@ class ConsoleServer:
                 "pending": len(self.operator.pending()) if self.operator else 0,
             },
             "safety": {"attached": self.safety is not None},
-            "last_event_seq": self.records.last_event_seq(),
+            "review": {
+                "attached": self.review is not None,
+                "pending": None if pending is None else pending.as_dict(),
+            },
+            "chat": {"attached": self.chat is not None},
+            "live": {"attached": self.live is not None},
+            "last_event_seq": self.state.fold.last_seq,
+            "error": self.state.error,
         }
 
-    def parts(self, query: dict[str, list[str]]) -> list[dict[str, Any]]:
-        """`GET /api/parts`: the plan's parts, filtered by `step` and `state`."""
-        step = _one(query, "step")
-        state = _one(query, "state")
-        if step is not None and step not in self._step_ids:
-            raise _HttpError(HTTPStatus.BAD_REQUEST, f"unknown step {step!r}")
-        if state is not None and state not in _STATES:
-            raise _HttpError(HTTPStatus.BAD_REQUEST, f"unknown state {state!r}; one of {_STATES}")
-        return [
-            {
-                "id": p.id,
-                "step": p.step_id,
-                "label": p.label,
-                "kind": p.kind,
-                "state": p.state,
-                "attempts": p.attempts,
-                "source": p.source,
-                "confidence": p.confidence,
-                "registered": p.registered,
-            }
-            for p in self.records.parts(step=step, state=state)
-        ]
+    def _parts_view(self) -> dict[str, Any]:
+        who = dict(self.state.fold.who)
+        return {
+            "parts": [
+                {
+                    "id": p.id,
+                    "step": p.step_id,
+                    "label": p.label,
+                    "kind": p.kind,
+                    "state": p.state,
+                    "attempts": p.attempts,
+                    "source": p.source,
+                    "confidence": p.confidence,
+                    "registered": p.registered,
+                    "position_battery_m": p.position_battery_m,
+                    "fastener": p.kind in ("screw", "nut", "bolt"),
+                    "removed_by": who.get(p.id) if p.state == "removed" else None,
+                }
+                for p in self.records.parts()
+            ]
+        }
 
-    def events(self, query: dict[str, list[str]]) -> dict[str, Any]:
-        """`GET /api/events`: the store's events after `since` (else the latest `limit`)."""
-        limit = _int(query, "limit", 100, 1, 1000)
-        since = _int(query, "since", None, 0, 2**63 - 1)  # SQLite's INTEGER
-        last = self.records.last_event_seq()
-        if since is None:  # the latest `limit` events
-            since = max(0, last - limit)
-        events = self.records.events(since_seq=since, limit=limit)
-        return {"events": [e.as_dict() for e in events], "last_seq": last}
-
-    def requests(self) -> dict[str, Any]:
-        """`GET /api/requests`: the open operator requests and the last answered ones."""
+    def _requests_view(self) -> dict[str, Any]:
         op = self.operator
         return {
             "attached": op is not None,
             "pending": [r.to_json() for r in op.pending()] if op else [],
             "answered": [
-                {**r.to_json(), "answer": r.answer} for r in (op.answered[-5:] if op else [])
+                {**r.to_json(), "answer": r.answer, "operator": r.answered_by}
+                for r in (op.answered[-5:] if op else [])
             ],
         }
+
+    def _review_view(self) -> dict[str, Any]:
+        rev = self.review
+        pending = None if rev is None else rev.pending()
+        actions = [e for e in self.state.fold.operator_actions][-50:]
+        return {
+            "attached": rev is not None,
+            "pending": None if pending is None else pending.as_dict(),
+            "operator_actions": actions,
+        }
+
+    def _detections_view(self) -> dict[str, Any]:
+        dets = self.records.detections(500, include_rejected=True)
+        frame = None if self.live is None else self.live.latest_frame()
+        info = None if frame is None else frame[0]
+        out = []
+        for d in dets:
+            item = d.as_dict()
+            item["uv"] = None
+            item["box_uv"] = None
+            if info is not None and d.frame == "world":
+                c = np.asarray(d.centroid_m, dtype=float)
+                uv = info.project(c)
+                if uv is not None and 0 <= uv[0] < info.width and 0 <= uv[1] < info.height:
+                    half = 0.5 * np.asarray(d.extent_m or (0.012, 0.012, 0.0), dtype=float)
+                    corners = [
+                        info.project(c + np.array([sx * half[0], sy * half[1], 0.0]))
+                        for sx in (-1, 1)
+                        for sy in (-1, 1)
+                    ]
+                    pts = [p for p in corners if p is not None]
+                    if pts:
+                        us, vs = [p[0] for p in pts], [p[1] for p in pts]
+                        item["box_uv"] = [min(us), min(vs), max(us), max(vs)]
+                    item["uv"] = [round(uv[0], 1), round(uv[1], 1)]
+            out.append(item)
+        return {
+            "frame": None if info is None else {"index": info.index, "t_s": info.t_s},
+            "detections": out,
+        }
+
+    def _camera_view(self) -> dict[str, Any]:
+        frame = None if self.live is None else self.live.latest_frame()
+        if frame is None:
+            return {"attached": self.live is not None, "frame": None}
+        info = frame[0]
+        return {
+            "attached": True,
+            "frame": {
+                "index": info.index,
+                "t_s": round(info.t_s, 3),
+                "width": info.width,
+                "height": info.height,
+            },
+        }
+
+    def _current_view(self) -> dict[str, Any]:
+        attempts = [a.as_dict() for a in self.state.attempts()]
+        in_progress = next((a for a in reversed(attempts) if a["ended_at"] is None), None)
+        trace = None
+        if self.live is not None:
+            a = in_progress or (attempts[-1] if attempts else None)
+            if a is not None:
+                trace = {"attempt": a["n"], **self._trace_of(a)}
+        return {
+            "live": self.live is not None,
+            "attempts": attempts[-200:],
+            "in_progress": in_progress,
+            "trace": trace,
+        }
+
+    def _trace_of(self, attempt: dict[str, Any]) -> dict[str, Any]:
+        assert self.live is not None
+        t0 = self.live.cell_of_wall(attempt["started_at"])
+        t1 = None if attempt["ended_at"] is None else self.live.cell_of_wall(attempt["ended_at"])
+        return self.live.trace(t0, t1)
+
+    def _runs_view(self) -> dict[str, Any]:
+        runs = self.records.run_summaries()
+        for r in runs:
+            log = self.store_path.parent / f"run-{int(r['id'])}.mcap"
+            r["log"] = log.name if log.exists() else None
+        report = read_report(self.report_dir)
+        plots = (
+            sorted(p.name for p in self.report_dir.glob("*.png") if _REPORT_FILE.match(p.name))
+            if self.report_dir.is_dir()
+            else []
+        )
+        files = [n for n in ("report.md", "report.json") if (self.report_dir / n).is_file()]
+        return {"runs": runs, "report": report, "plots": plots, "files": files}
+
+    def _chat_view(self) -> dict[str, Any]:
+        if self.chat is None:
+            return {"attached": False, "messages": []}
+        return self.chat.view()
+
+    # ---- the API (called by the app's handlers) -----------------------------------------------
+    def parts(self, step: str | None, state: str | None) -> dict[str, Any]:
+        if step is not None and step not in self._step_ids:
+            raise _HttpError(400, f"unknown step {step!r}")
+        if state is not None and state not in _STATES:
+            raise _HttpError(400, f"unknown state {state!r}; one of {_STATES}")
+        parts = self.state.value_of("parts")["parts"]
+        return {
+            "parts": [
+                p
+                for p in parts
+                if (step is None or p["step"] == step) and (state is None or p["state"] == state)
+            ]
+        }
+
+    def part(self, part_id: str) -> dict[str, Any]:
+        parts = {p["id"]: p for p in self.state.value_of("parts")["parts"]}
+        if part_id not in parts:
+            raise _HttpError(404, f"no part {part_id!r} in the plan")
+        return {"part": parts[part_id], **self.state.part_detail(part_id)}
+
+    def events(self, query: dict[str, str]) -> dict[str, Any]:
+        limit = _int(query, "limit", 100, 1, 1000)
+        since = _int(query, "since", None, 0, 2**63 - 1)  # SQLite's INTEGER
+        run = _int(query, "run", None, 0, 2**63 - 1)
+        filters = {
+            "run_id": run,
+            "plan_id": query.get("plan"),
+            "kind": query.get("kind"),
+            "part_id": query.get("part"),
+        }
+        last = self.state.fold.last_seq
+        if since is None:
+            events = self.state.latest_events(limit, **filters)
+        else:
+            events = self.state.events_after(since, limit, **filters)
+        return {"events": events, "last_seq": last}
+
+    def attempt_trace(self, n: int) -> dict[str, Any]:
+        attempts = self.state.attempts()
+        if not 1 <= n <= len(attempts):
+            raise _HttpError(404, f"no attempt {n} (attempts 1 to {len(attempts)})")
+        a = attempts[n - 1].as_dict()
+        if self.live is None:
+            return {"attempt": a, "trace": None, "why": "no device recording attached"}
+        return {"attempt": a, "trace": self._trace_of(a)}
+
+    def frame_jpeg(self) -> bytes:
+        frame = None if self.live is None else self.live.latest_frame()
+        if frame is None:
+            raise _HttpError(404, "no camera frame recorded yet")
+        return frame[1]
+
+    def report_file(self, name: str) -> Path:
+        path = self.report_dir / name
+        if not _REPORT_FILE.match(name) or not path.is_file():
+            raise _HttpError(404, f"no report file {name!r}")
+        return path
 
     def answer(self, request_id: str, body: dict[str, Any]) -> dict[str, Any]:
         """`POST /api/requests/<id>`: answer one open request."""
         if self.operator is None:
-            raise _HttpError(HTTPStatus.CONFLICT, "no operator channel is attached to this console")
+            raise _HttpError(409, "no operator channel is attached to this console")
         try:
             rid = int(request_id)
         except ValueError:
-            raise _HttpError(HTTPStatus.NOT_FOUND, f"no operator request {request_id!r}") from None
-        unknown = sorted(set(body) - {"answer", "operator"})
-        if unknown:
-            raise _HttpError(HTTPStatus.BAD_REQUEST, f"unknown field(s) {unknown}")
+            raise _HttpError(404, f"no operator request {request_id!r}") from None
+        _fields(body, {"answer", "operator"})
         try:
             req = self.operator.answer(rid, body.get("answer"), body.get("operator"))
         except ValidationError as exc:
-            status = HTTPStatus.NOT_FOUND if exc.path == "id" else HTTPStatus.BAD_REQUEST
-            raise _HttpError(status, str(exc)) from None
+            raise _HttpError(404 if exc.path == "id" else 400, str(exc)) from None
+        self.state.refresh()
         return {"id": req.id, "answer": req.answer, "operator": req.answered_by}
 
     def confirm(self, step_id: str, body: dict[str, Any]) -> dict[str, Any]:
         """`POST /api/steps/<id>/confirm`: an operator confirms (or withdraws) a hazardous step."""
         if step_id not in self._step_ids:
-            raise _HttpError(HTTPStatus.NOT_FOUND, f"no step {step_id!r} in the plan")
-        unknown = sorted(set(body) - {"operator", "confirmed"})
-        if unknown:
-            raise _HttpError(HTTPStatus.BAD_REQUEST, f"unknown field(s) {unknown}")
+            raise _HttpError(404, f"no step {step_id!r} in the plan")
+        _fields(body, {"operator", "confirmed"})
         confirmed = body.get("confirmed", True)
         if not isinstance(confirmed, bool):
-            raise _HttpError(HTTPStatus.BAD_REQUEST, "confirmed must be true or false")
+            raise _HttpError(400, "confirmed must be true or false")
         if self.safety is None:
             raise _HttpError(
-                HTTPStatus.CONFLICT,
+                409,
                 "this console is view only: confirm on the console of the running job, or with "
                 "`rapid confirm --store ... --step ... --operator ...`",
             )
         operator = body.get("operator")
-        try:
-            if confirmed:
-                conf = self.safety.confirm(step_id, operator)
-                return {"step_id": step_id, "confirmation": conf.as_dict()}
-            self.safety.decline(step_id, operator)
-        except ValidationError as exc:
-            raise _HttpError(HTTPStatus.BAD_REQUEST, str(exc)) from None
+        if confirmed:
+            conf = self.safety.confirm(step_id, operator)
+            return {"step_id": step_id, "confirmation": conf.as_dict()}
+        self.safety.decline(step_id, operator)
         return {"step_id": step_id, "confirmation": None}
 
     def act(self, body: dict[str, Any]) -> dict[str, Any]:
         """`POST /api/control`: pause, resume or stop the attached run."""
+        _fields(body, {"action"})
         action = body.get("action")
         if action not in CONTROL_ACTIONS:
-            raise _HttpError(
-                HTTPStatus.BAD_REQUEST, f"action must be one of {CONTROL_ACTIONS}, got {action!r}"
-            )
+            raise _HttpError(400, f"action must be one of {CONTROL_ACTIONS}, got {action!r}")
         if self.control is None:
-            raise _HttpError(HTTPStatus.CONFLICT, "no run is attached to this console")
+            raise _HttpError(409, "no run is attached to this console")
         if self.control.stopped and action != "stop":
-            raise _HttpError(HTTPStatus.CONFLICT, f"the run was stopped; cannot {action}")
+            raise _HttpError(409, f"the run was stopped; cannot {action}")
         getattr(self.control, action)()
-        return {"action": action, "control": self.status()["control"]}
+        self.state.refresh()
+        return {"action": action, "control": self.state.value_of("status")["control"]}
 
-
-_GET_ROUTES = ("/api/status", "/api/parts", "/api/events", "/api/requests")
-_POST_ROUTES = ("/api/control",)
-_POST_PREFIXES = ("/api/requests/", "/api/steps/")
-SOCKET_TIMEOUT_S = 10.0
-"""A request that does not arrive whole within this is dropped (a half-sent one cannot hold a
-handler thread forever)."""
-
-
-class _ConsoleHTTPServer(ThreadingHTTPServer):
-    daemon_threads = True
-
-    def __init__(self, address: tuple[str, int], console: ConsoleServer) -> None:
-        self.console = console
-        super().__init__(address, _Handler)
-
-    def handle_error(self, request: Any, client_address: Any) -> None:
-        import sys
-
-        exc = sys.exc_info()[1]
-        if isinstance(exc, (ConnectionError, TimeoutError)):
-            return  # the client went away: nothing to tell anyone
-        super().handle_error(request, client_address)
-
-
-class _Handler(BaseHTTPRequestHandler):
-    """One HTTP request against `self.server.console` (see the module docstring)."""
-
-    server: _ConsoleHTTPServer
-    server_version = "rapid-console"
-    timeout = SOCKET_TIMEOUT_S
-
-    def log_message(self, format: str, *args: Any) -> None:  # quiet: the event log is the record
-        pass
-
-    # ---- methods ------------------------------------------------------------------------------
-    def do_GET(self) -> None:
-        console = self.server.console
-        url = urlsplit(self.path)
-        if self._refused(api=url.path not in _STATIC):
-            return
-        if url.path in _STATIC:
-            name, ctype = _STATIC[url.path]
-            self._send(HTTPStatus.OK, (STATIC_DIR / name).read_bytes(), ctype)
-            return
-        if url.path in _POST_ROUTES or url.path.startswith(_POST_PREFIXES):
-            self._not_allowed("POST")
-            return
-        query = parse_qs(url.query, keep_blank_values=False)
-        routes = {
-            "/api/status": lambda: console.status(),
-            "/api/parts": lambda: {"parts": console.parts(query)},
-            "/api/events": lambda: console.events(query),
-            "/api/requests": lambda: console.requests(),
-        }
-        self._json_call(routes.get(url.path))
-
-    def do_POST(self) -> None:
-        console = self.server.console
-        url = urlsplit(self.path)
-        if self._refused(api=True):
-            return
-        if url.path in _GET_ROUTES or url.path in _STATIC:
-            self._not_allowed("GET")
-            return
-        if url.path not in _POST_ROUTES and not url.path.startswith(_POST_PREFIXES):
-            self._error(HTTPStatus.NOT_FOUND, f"no route POST {url.path}")
-            return
-        try:
-            body = self._body()
-        except _HttpError as exc:
-            self._error(exc.status, str(exc))
-            return
-        if url.path == "/api/control":
-            self._json_call(lambda: console.act(body))
-        elif url.path.startswith("/api/steps/"):
-            step_id, _, action = url.path.removeprefix("/api/steps/").partition("/")
-            if action != "confirm":
-                self._error(HTTPStatus.NOT_FOUND, f"no route POST {url.path}")
-                return
-            self._json_call(lambda: console.confirm(step_id, body))
-        else:
-            rid = url.path.removeprefix("/api/requests/")
-            self._json_call(lambda: console.answer(rid, body))
-
-    def _other(self) -> None:
-        self._not_allowed("GET, POST")
-
-    do_HEAD = do_PUT = do_DELETE = do_PATCH = do_OPTIONS = _other
-
-    # ---- checks -------------------------------------------------------------------------------
-    def _refused(self, api: bool) -> bool:
-        """The host / origin / token checks (see the module docstring); True: refused."""
-        console = self.server.console
-        host = self.headers.get("Host", "")
-        if console.loopback and host not in console._hosts:
-            self._error(HTTPStatus.FORBIDDEN, f"host {host!r} is not this console")
-            return True
-        origin = self.headers.get("Origin")
-        if origin is not None and origin.rstrip("/") != f"http://{host}":
-            self._error(HTTPStatus.FORBIDDEN, f"origin {origin!r} is not allowed")
-            return True
-        if api and console.token is not None:
-            auth = self.headers.get("Authorization", "")
-            given = auth[7:] if auth.lower().startswith("bearer ") else ""
-            if not given or not hmac.compare_digest(given.encode(), console.token.encode()):
-                self._error(
-                    HTTPStatus.UNAUTHORIZED, "an operator token is required (Authorization: Bearer)"
-                )
-                return True
-        return False
-
-    def _body(self) -> dict[str, Any]:
-        ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
-        if ctype != "application/json":
-            raise _HttpError(HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "the body must be application/json")
-        raw_length = self.headers.get("Content-Length")
-        if raw_length is None:
-            raise _HttpError(HTTPStatus.LENGTH_REQUIRED, "Content-Length is required")
-        try:
-            n = int(raw_length)
-        except ValueError:
-            n = -1
-        if n < 0:
-            raise _HttpError(HTTPStatus.BAD_REQUEST, f"bad Content-Length {raw_length!r}")
-        if n > MAX_BODY_BYTES:
-            self.close_connection = True  # the unread body must not be parsed as a request
+    def _review(self) -> StepReview:
+        if self.review is None:
             raise _HttpError(
-                HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-                f"the body is limited to {MAX_BODY_BYTES} bytes",
+                409, "robot steps are not reviewed in this console (run with --review)"
             )
-        raw = self.rfile.read(n)
-        if len(raw) != n:
-            raise _HttpError(
-                HTTPStatus.BAD_REQUEST, f"the body ended after {len(raw)} of {n} bytes"
-            )
-        try:  # size, UTF-8, depth and runaway numbers first: the parser never sees them
-            data = bounds.parse_json(raw or b"null", max_bytes=MAX_BODY_BYTES, max_depth=8)
-        except bounds.BodyTooLarge as exc:
-            raise _HttpError(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, str(exc)) from None
-        except ValidationError as exc:
-            raise _HttpError(HTTPStatus.BAD_REQUEST, str(exc)) from None
-        if not isinstance(data, dict):
-            raise _HttpError(HTTPStatus.BAD_REQUEST, "the body must be a JSON object")
-        return data
+        return self.review
 
-    # ---- replies ------------------------------------------------------------------------------
-    def _json_call(self, fn: Callable[[], Any] | None) -> None:
-        if fn is None:
-            self._error(HTTPStatus.NOT_FOUND, f"no route {self.command} {urlsplit(self.path).path}")
-            return
-        try:
-            out = fn()
-        except _HttpError as exc:
-            self._error(exc.status, str(exc))
-            return
-        except RapidError as exc:
-            self._error(HTTPStatus.BAD_REQUEST, str(exc))
-            return
-        except Exception as exc:  # a fault of ours or of the store: a reply, not a dropped socket
-            self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"{type(exc).__name__}: {exc}")
-            return
-        self._send(HTTPStatus.OK, json.dumps(out).encode(), "application/json")
+    def approve(self, step_id: str, body: dict[str, Any]) -> dict[str, Any]:
+        _fields(body, {"operator"})
+        review = self._review().approve(step_id, body.get("operator"))
+        self.state.refresh()
+        return {"step_id": step_id, "decision": review.decision, "operator": review.operator}
 
-    def _not_allowed(self, allow: str) -> None:
-        self._error(
-            HTTPStatus.METHOD_NOT_ALLOWED,
-            f"{self.command} is not allowed on {urlsplit(self.path).path} (allowed: {allow})",
-            extra={"Allow": allow},
+    def decline(self, step_id: str, body: dict[str, Any]) -> dict[str, Any]:
+        _fields(body, {"operator", "reason"})
+        review = self._review().decline(step_id, body.get("operator"), body.get("reason"))
+        self.state.refresh()
+        return {"step_id": step_id, "decision": review.decision, "operator": review.operator}
+
+    def reject_detection(self, body: dict[str, Any]) -> dict[str, Any]:
+        _fields(body, {"detection_id", "operator", "reason"})
+        out = self._review().reject_detection(
+            body.get("detection_id"), body.get("operator"), body.get("reason")
         )
+        self.state.refresh()
+        return out
 
-    def _error(self, status: HTTPStatus, message: str, extra: dict[str, str] | None = None) -> None:
-        body = json.dumps({"error": message}).encode()
-        self._send(status, body, "application/json", extra)
+    def add_fastener(self, body: dict[str, Any]) -> dict[str, Any]:
+        _fields(body, {"step", "position", "pixel", "operator", "reason", "label"})
+        review = self._review()
+        step = body.get("step")
+        if step not in self._step_ids:
+            raise _HttpError(404, f"no step {step!r} in the plan")
+        if ("position" in body) == ("pixel" in body):
+            raise _HttpError(400, "give either position [x, y] (battery, m) or pixel [u, v]")
+        position = body.get("position")
+        if "pixel" in body:
+            position = self._pixel_to_battery(body["pixel"], step)
+        pid = review.add_fastener(
+            step,
+            position,
+            operator=body.get("operator"),
+            reason=body.get("reason"),
+            label=body.get("label", "screw"),
+        )
+        self.state.refresh()
+        return {"part_id": pid, "position_battery_m": list(position)}
 
-    def _send(
-        self, status: HTTPStatus, body: bytes, ctype: str, extra: dict[str, str] | None = None
-    ) -> None:
+    def _pixel_to_battery(self, pixel: Any, step: str) -> list[float]:
+        """The pack-top point under pixel (u, v) of the latest frame, in `battery` [m]."""
+        frame = None if self.live is None else self.live.latest_frame()
+        if frame is None:
+            raise _HttpError(409, "no camera frame to click on: add the fastener on the map")
+        info = frame[0]
+        if not isinstance(pixel, list) or len(pixel) != 2:
+            raise _HttpError(400, "pixel must be [u, v]")
+        u = bounds.number(pixel[0], "pixel[0]", lo=0, hi=info.width)
+        v = bounds.number(pixel[1], "pixel[1]", lo=0, hi=info.height)
+        T_wb = self.spec.T_world_battery()
+        posed = [p for p in self.records.parts(step=step) if p.position_battery_m is not None]
+        z_b = posed[0].position_battery_m[2] if posed else 0.5 * self.spec.battery.size_m[2]
+        z_world = float((T_wb @ np.array([0.0, 0.0, z_b, 1.0]))[2])
+        p_world = info.ray_to_plane(u, v, z_world)
+        if p_world is None:
+            raise _HttpError(400, f"pixel ({u:.0f}, {v:.0f}) does not look at the pack")
+        p_b = np.linalg.inv(T_wb) @ np.array([*p_world, 1.0])
+        return [round(float(p_b[0]), 4), round(float(p_b[1]), 4), round(float(z_b), 4)]
+
+    def send_chat(self, body: dict[str, Any]) -> dict[str, Any]:
+        _fields(body, {"instruction", "operator"})
+        if self.chat is None:
+            raise _HttpError(
+                409, "no agent is attached to this console (rapid console --agent ...)"
+            )
         try:
-            self.send_response(status)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            for k, v in (extra or {}).items():
-                self.send_header(k, v)
-            if self.close_connection:
-                self.send_header("Connection", "close")
-            self.end_headers()
-            if self.command != "HEAD":
-                self.wfile.write(body)
-        except (ConnectionError, TimeoutError):
-            self.close_connection = True  # the client went away
+            mid = self.chat.send(body.get("instruction"), body.get("operator"))
+        except ChatBusy as exc:
+            raise _HttpError(409, str(exc)) from None
+        self.state.refresh()
+        return {"id": mid, "model": self.chat.model_name}
 
 
-def _one(query: dict[str, list[str]], key: str) -> str | None:
-    values = query.get(key)
-    if not values:
+def _bind(host: str, port: int):
+    """A listening socket on `host:port` (bound here, so a port in use fails the constructor)."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in host.strip("[]") else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host.strip("[]"), port))
+        sock.listen(2048)
+    except BaseException:
+        sock.close()
+        raise
+    sock.set_inheritable(True)
+    return sock
+
+
+def _mtime(path: Path) -> float | None:
+    try:
+        return path.stat().st_mtime
+    except OSError:
         return None
-    if len(values) > 1:
-        raise _HttpError(HTTPStatus.BAD_REQUEST, f"{key} given {len(values)} times")
-    return values[0]
 
 
-def _int(
-    query: dict[str, list[str]], key: str, default: int | None, lo: int, hi: int | None
-) -> int | None:
-    raw = _one(query, key)
+def _fields(body: dict[str, Any], allowed: set[str]) -> None:
+    unknown = sorted(set(body) - allowed)
+    if unknown:
+        raise _HttpError(400, f"unknown field(s) {unknown}; allowed: {sorted(allowed)}")
+
+
+def _int(query: dict[str, str], key: str, default: int | None, lo: int, hi: int) -> int | None:
+    raw = query.get(key)
     if raw is None:
         return default
     try:
         v = int(raw)
     except ValueError:
-        raise _HttpError(HTTPStatus.BAD_REQUEST, f"{key} must be an integer, got {raw!r}") from None
-    if v < lo or (hi is not None and v > hi):
-        bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise _HttpError(HTTPStatus.BAD_REQUEST, f"{key} must be {bound}, got {v}")
+        raise _HttpError(400, f"{key} must be an integer, got {raw[:40]!r}") from None
+    if v < lo or v > hi:
+        raise _HttpError(400, f"{key} must be in [{lo}, {hi}], got {v}")
     return v
+
+
+def _sse(name: str, data: bytes) -> bytes:
+    return b"event: " + name.encode() + b"\ndata: " + data + b"\n\n"
+
+
+async def event_stream(console: ConsoleServer, since: int | None):
+    """The page's event stream: every view once, then each view when it changes and the new
+    events of the log, until the client goes or the console closes."""
+    state = console.state
+    wake = state.subscribe()
+    seen: dict[str, int] = {}
+    last_seq = state.fold.last_seq if since is None else since
+    try:
+        yield b"retry: 1000\n\n"
+        while not console.closing:
+            wake.clear()
+            for name, data in state.changed_since(seen):
+                yield _sse(name, data)
+            new = state.events_after(last_seq, 500)
+            if new:
+                last_seq = new[-1]["seq"]
+                yield _sse("events", json.dumps(new, default=str).encode())
+            if console.closing:
+                break
+            try:
+                await asyncio.wait_for(wake.wait(), KEEPALIVE_S)
+            except TimeoutError:
+                yield b": keep-alive\n\n"
+    finally:
+        state.unsubscribe(wake)

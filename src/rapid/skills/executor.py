@@ -23,6 +23,7 @@ from rapid.plan.models import Actor
 from rapid.skills.control import StopRequested
 from rapid.skills.removal import ProgressEvent, RemovalProgress
 from rapid.skills.results import RemovalOutcome, Strategy
+from rapid.skills.review import StepReview
 from rapid.skills.safety import SafetyRefused
 
 __all__ = ["Executor", "ExecutionReport", "StepReport"]
@@ -69,6 +70,8 @@ class Executor:
 
     scan: scan before a vision-based step when some of its fasteners lack a vision pose.
     progress: show a progress bar (rich) on the terminal.
+    review: the operator reviews each robot step after its scan (`rapid.skills.review`): the
+    step starts only once approved, on the fasteners approved; declined, the run stops there.
     """
 
     def __init__(
@@ -80,6 +83,7 @@ class Executor:
         scan: bool = True,
         progress: bool = True,
         max_parts: int | None = None,
+        review: StepReview | None = None,
     ) -> None:
         self.session = session
         self.strategy = Strategy(strategy)
@@ -87,6 +91,7 @@ class Executor:
         self.scan = scan
         self.progress = progress
         self.max_parts = max_parts
+        self.review = review
 
     def run(self) -> ExecutionReport:
         s = self.session
@@ -154,7 +159,13 @@ class Executor:
                 if need:
                     res = s.scan(step=st.id, parts=[p.id for p in fasteners])
                     report.scan = res.as_dict()
-            outcomes = self._remove(st, [p.id for p in fasteners])
+            ids = [p.id for p in fasteners]
+            if self.review is not None:
+                ids = self.review.wait_for_approval(st.id, ids, run_id=s.run_id)
+                if ids is None:
+                    rep.status = "declined"
+                    return rep
+            outcomes = self._remove(st, ids)
             report.outcomes.extend(outcomes)
             for o in outcomes:
                 if o.removed:

@@ -128,12 +128,14 @@ class EventView:
     part_id: str | None
     actor: str
     data: dict[str, Any] = field(default_factory=dict)
+    plan_id: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "seq": self.seq,
             "ts": self.ts,
             "kind": self.kind,
+            "plan_id": self.plan_id,
             "run_id": self.run_id,
             "part_id": self.part_id,
             "actor": self.actor,
@@ -167,6 +169,9 @@ class DetectionView:
     frame: str
     centroid_m: tuple[float, float, float]
     part_id: str | None
+    rejected: bool = False
+    extent_m: tuple[float, float, float] | None = None
+    run_id: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -176,6 +181,9 @@ class DetectionView:
             "frame": self.frame,
             "centroid_m": list(self.centroid_m),
             "part_id": self.part_id,
+            "rejected": self.rejected,
+            "extent_m": None if self.extent_m is None else list(self.extent_m),
+            "run_id": self.run_id,
         }
 
 
@@ -197,7 +205,7 @@ def part_view(sp: StoredPart) -> PartView:
 
 
 def _event(e: Event) -> EventView:
-    return EventView(e.seq, e.ts, e.kind, e.run_id, e.part_id, e.actor, dict(e.data))
+    return EventView(e.seq, e.ts, e.kind, e.run_id, e.part_id, e.actor, dict(e.data), e.plan_id)
 
 
 class CellRecords:
@@ -327,9 +335,10 @@ class CellRecords:
         return rows[-limit:]
 
     # ---- detections, runs ---------------------------------------------------------------------
-    def detections(self, limit: int) -> list[DetectionView]:
-        """The latest `limit` stored detections of the plan (not the rejected ones)."""
-        rows = self._store.detections(plan_id=self.plan_id)[-limit:]
+    def detections(self, limit: int, *, include_rejected: bool = False) -> list[DetectionView]:
+        """The latest `limit` stored detections of the plan (the rejected ones too when
+        `include_rejected`)."""
+        rows = self._store.detections(plan_id=self.plan_id, include_rejected=include_rejected)
         return [
             DetectionView(
                 d.id,
@@ -338,8 +347,13 @@ class CellRecords:
                 d.record.frame,
                 tuple(float(v) for v in d.record.centroid.array()),
                 d.record.part_id,
+                d.rejected,
+                None
+                if d.record.extent_m is None
+                else tuple(float(v) for v in d.record.extent_m.array()),
+                d.run_id,
             )
-            for d in rows
+            for d in rows[-limit:]
         ]
 
     def runs(self) -> list[RunView]:
@@ -347,6 +361,24 @@ class CellRecords:
         return [
             RunView(r.id, r.status.value, r.started_at, r.ended_at)
             for r in self._store.runs(self.plan_id)
+        ]
+
+    def run_summaries(self) -> list[dict[str, Any]]:
+        """Every run of the plan, oldest first: status, times, simulated cell time [s], removals
+        by the robot and by an operator, attempts (`Store.run_summaries`), as plain dicts."""
+        return [
+            {
+                "id": r.run_id,
+                "status": r.status.value,
+                "started_at": r.started_at,
+                "ended_at": r.ended_at,
+                "meta": dict(r.meta),
+                "sim_time_s": r.sim_time_s,
+                "removed_by_robot": r.removed_by_robot,
+                "removed_by_operator": r.removed_by_operator,
+                "attempts": r.attempts,
+            }
+            for r in self._store.run_summaries(self.plan_id)
         ]
 
     def latest_run(self) -> RunView | None:
