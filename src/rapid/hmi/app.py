@@ -21,7 +21,7 @@ from starlette.routing import Route
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from rapid import bounds
-from rapid.errors import RapidError, StoreError
+from rapid.errors import RapidError
 
 if TYPE_CHECKING:
     from rapid.hmi.server import ConsoleServer
@@ -73,7 +73,7 @@ def _error(status: int, message: str, headers: dict[str, str] | None = None) -> 
 
 def build_app(console: ConsoleServer) -> Starlette:
     """The app serving `console` (routes in `rapid.hmi.server`'s docstring)."""
-    from rapid.hmi.server import STATIC_DIR, _STATIC, _HttpError, event_stream
+    from rapid.hmi.server import _STATIC, STATIC_DIR, _HttpError, event_stream
 
     async def body_of(request: Request) -> dict[str, Any]:
         raw = await request.body()  # checked by the guard before this point
@@ -87,10 +87,11 @@ def build_app(console: ConsoleServer) -> Starlette:
 
     def query(request: Request) -> dict[str, str]:
         out: dict[str, str] = {}
-        for key, value in request.query_params.multi_items():
-            if key in out:
-                raise _HttpError(400, f"{key} given more than once")
-            out[key] = value
+        for key in request.query_params:
+            values = request.query_params.getlist(key)
+            if len(values) > 1:
+                raise _HttpError(400, f"{key} given {len(values)} times")
+            out[key] = values[0]
         return out
 
     # ---- pages --------------------------------------------------------------------------------
@@ -151,7 +152,13 @@ def build_app(console: ConsoleServer) -> Starlette:
         async def handler(request: Request) -> Response:
             body = await body_of(request)
             args = [request.path_params[p] for p in params]
-            return _json(await run_in_threadpool(fn, *args, body))
+
+            def act() -> Any:
+                out = fn(*args, body)
+                console.state.refresh()  # the page sees what it did at once
+                return out
+
+            return _json(await run_in_threadpool(act))
 
         return handler
 
@@ -204,8 +211,7 @@ def build_app(console: ConsoleServer) -> Starlette:
         return _error(exc.status_code, str(exc.detail))
 
     async def rapid_error(request: Request, exc: Exception) -> Response:
-        status = 404 if isinstance(exc, StoreError) and "no " in str(exc)[:4] else 400
-        return _error(status, str(exc))
+        return _error(400, str(exc))
 
     async def fault(request: Request, exc: Exception) -> Response:
         return _error(500, f"internal error ({type(exc).__name__}: {exc})"[:500])

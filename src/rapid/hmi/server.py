@@ -547,7 +547,6 @@ class ConsoleServer:
             req = self.operator.answer(rid, body.get("answer"), body.get("operator"))
         except ValidationError as exc:
             raise _HttpError(404 if exc.path == "id" else 400, str(exc)) from None
-        self.state.refresh()
         return {"id": req.id, "answer": req.answer, "operator": req.answered_by}
 
     def confirm(self, step_id: str, body: dict[str, Any]) -> dict[str, Any]:
@@ -582,7 +581,6 @@ class ConsoleServer:
         if self.control.stopped and action != "stop":
             raise _HttpError(409, f"the run was stopped; cannot {action}")
         getattr(self.control, action)()
-        self.state.refresh()
         return {"action": action, "control": self.state.value_of("status")["control"]}
 
     def _review(self) -> StepReview:
@@ -594,22 +592,28 @@ class ConsoleServer:
 
     def approve(self, step_id: str, body: dict[str, Any]) -> dict[str, Any]:
         _fields(body, {"operator"})
-        review = self._review().approve(step_id, body.get("operator"))
-        self.state.refresh()
+        try:
+            review = self._review().approve(step_id, body.get("operator"))
+        except ValidationError as exc:
+            raise self._not_waiting(exc) from None
         return {"step_id": step_id, "decision": review.decision, "operator": review.operator}
 
     def decline(self, step_id: str, body: dict[str, Any]) -> dict[str, Any]:
         _fields(body, {"operator", "reason"})
-        review = self._review().decline(step_id, body.get("operator"), body.get("reason"))
-        self.state.refresh()
+        try:
+            review = self._review().decline(step_id, body.get("operator"), body.get("reason"))
+        except ValidationError as exc:
+            raise self._not_waiting(exc) from None
         return {"step_id": step_id, "decision": review.decision, "operator": review.operator}
 
     def reject_detection(self, body: dict[str, Any]) -> dict[str, Any]:
         _fields(body, {"detection_id", "operator", "reason"})
-        out = self._review().reject_detection(
-            body.get("detection_id"), body.get("operator"), body.get("reason")
-        )
-        self.state.refresh()
+        try:
+            out = self._review().reject_detection(
+                body.get("detection_id"), body.get("operator"), body.get("reason")
+            )
+        except ValidationError as exc:
+            raise self._not_waiting(exc) from None
         return out
 
     def add_fastener(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -623,14 +627,16 @@ class ConsoleServer:
         position = body.get("position")
         if "pixel" in body:
             position = self._pixel_to_battery(body["pixel"], step)
-        pid = review.add_fastener(
-            step,
-            position,
-            operator=body.get("operator"),
-            reason=body.get("reason"),
-            label=body.get("label", "screw"),
-        )
-        self.state.refresh()
+        try:
+            pid = review.add_fastener(
+                step,
+                position,
+                operator=body.get("operator"),
+                reason=body.get("reason"),
+                label=body.get("label", "screw"),
+            )
+        except ValidationError as exc:
+            raise self._not_waiting(exc) from None
         return {"part_id": pid, "position_battery_m": list(position)}
 
     def _pixel_to_battery(self, pixel: Any, step: str) -> list[float]:
@@ -663,7 +669,6 @@ class ConsoleServer:
             mid = self.chat.send(body.get("instruction"), body.get("operator"))
         except ChatBusy as exc:
             raise _HttpError(409, str(exc)) from None
-        self.state.refresh()
         return {"id": mid, "model": self.chat.model_name}
 
 

@@ -15,6 +15,7 @@ wall and cell time each step took.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import threading
 import time
@@ -124,6 +125,7 @@ class ConsoleState:
         self._values: dict[str, Any] = {}
         self.version = 0
         self._lock = threading.Lock()
+        self._refresh_lock = threading.Lock()
         self._subscribers: set[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = set()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -226,7 +228,12 @@ class ConsoleState:
 
     def refresh(self, *, force: bool = False) -> bool:
         """Read what changed; rebuild the views that depend on it and wake the pages. Returns
-        whether anything changed."""
+        whether anything changed. One refresh at a time (the watcher, and an action that wants
+        its effect shown at once)."""
+        with self._refresh_lock:
+            return self._refresh(force)
+
+    def _refresh(self, force: bool) -> bool:
         changed: set[str] = {"store"} if self._fold_new_events() else set()
         for name, source in self.sources.items():
             token = source()
@@ -246,10 +253,8 @@ class ConsoleState:
                 self.view_versions[name] = self.version
             subscribers = list(self._subscribers)
         for loop, ev in subscribers:
-            try:
+            with contextlib.suppress(RuntimeError):  # that loop closed: the server is going away
                 loop.call_soon_threadsafe(ev.set)
-            except RuntimeError:  # that loop is closed: the server is going away
-                pass
         return True
 
     def _fold_new_events(self) -> bool:

@@ -206,7 +206,7 @@ class StepReview:
         with self._lock:
             review = self._pending
             if review is None or review._done.is_set():
-                raise ValidationError("no step is waiting for review", path="detection_id")
+                raise ValidationError("no step is waiting for review", path="step_id")
             found = [
                 d
                 for d in self.store.detections(plan_id=self.plan_id, include_rejected=True)

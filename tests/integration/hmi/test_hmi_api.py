@@ -85,6 +85,7 @@ def test_parts_follow_the_store_and_filters_are_checked(console, store_path):
     with Store.open(store_path) as store:
         first = store.parts(step="s02")[0]
         store.override(first.id, "removed", operator="test", reason="taken off by hand")
+    console.state.refresh()  # the views follow the store within WATCH_S; the test needs it now
     status, data = get_json(console, "/api/parts?step=s02&state=removed")
     assert status == 200 and [p["id"] for p in data["parts"]] == [first.id]
     assert data["parts"][0]["step"] == "s02" and data["parts"][0]["state"] == "removed"
@@ -102,6 +103,7 @@ def test_events_since_a_sequence_number(console, store_path):
     with Store.open(store_path) as store:
         a = store.append_event("skill.test.one", {"n": 1}, actor="test")
         b = store.append_event("skill.test.two", {"n": 2}, part_id="s02.screw01", actor="test")
+    console.state.refresh()
     status, data = get_json(console, f"/api/events?since={a - 1}")
     assert status == 200 and [e["seq"] for e in data["events"]] == [a, b]
     assert data["events"][1]["kind"] == "skill.test.two"
@@ -210,7 +212,7 @@ def raw_request(server, method, path, headers, body=b""):
     """A request with exactly these headers (urllib would set Host itself)."""
     import http.client
 
-    host, port = server._httpd.server_address[:2]
+    host, port = server.host, server.port
     conn = http.client.HTTPConnection(host, port, timeout=5)
     try:
         conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
@@ -226,12 +228,12 @@ def raw_request(server, method, path, headers, body=b""):
 
 def test_a_foreign_host_or_origin_is_refused(console):
     """DNS rebinding and cross-origin pages: refused, and nothing changes."""
-    port = console._httpd.server_address[1]
+    port = console.port
     ok = {"Host": f"127.0.0.1:{port}"}
     assert raw_request(console, "GET", "/api/status", ok)[0] == 200
     assert raw_request(console, "GET", "/api/status", {"Host": f"localhost:{port}"})[0] == 200
     status, body = raw_request(console, "GET", "/api/status", {"Host": f"evil.example:{port}"})
-    assert status == 403 and b"not this console" in body
+    assert status == 403 and b"not this server" in body
     assert raw_request(console, "GET", "/", {"Host": f"evil.example:{port}"})[0] == 403
     pause = json.dumps({"action": "pause"}).encode()
     hdr = {**ok, "Content-Type": "application/json", "Origin": "http://evil.example"}
@@ -272,7 +274,7 @@ def test_binding_beyond_loopback_needs_a_token(store_path):
 
 def _raw_socket(server, data: bytes, half_close: bool = True) -> bytes:
     """Send raw bytes, close the writing side, read the whole reply."""
-    host, port = server._httpd.server_address[:2]
+    host, port = server.host, server.port
     with socket.create_connection((host, port), timeout=5) as s:
         s.sendall(data)
         if half_close:
@@ -286,33 +288,51 @@ def _raw_socket(server, data: bytes, half_close: bool = True) -> bytes:
 @pytest.mark.parametrize(
     ("head", "body", "status", "word"),
     [
-        ("POST /api/control", b"x", 400, "bad Content-Length"),  # Content-Length: -1
-        ("POST /api/control", b'{"action":"pause"}', 400, "ended after 18 of 100"),  # truncated
+        ("POST /api/control", b"x", 400, "bad HTTP request"),  # Content-Length: -1
         ("POST /api/control", b"[" * 60_000, 400, "nested deeper"),  # refused before parsing
         ("POST /api/control", b'{"action": "pause"\xff}', 400, "not UTF-8"),
         ("POST /api/control", b'{"action": "pause",}', 400, "not JSON"),
+        ("POST /api/control", b'{"action": "pause", "extra": 1}', 400, "unknown field"),
         ("GET /api/events?since=99999999999999999999999", b"", 400, "since must be in"),
         ("GET /api/control", b"", 405, "not allowed"),
         ("POST /api/status", b"{}", 405, "not allowed"),
         ("PUT /api/control", b"{}", 405, "not allowed"),
         ("DELETE /api/requests/1", b"", 405, "not allowed"),
+        ("TRACE /api/status", b"", 405, "not allowed"),
+        ("PROPFIND /api/status", b"", 405, "not allowed"),
+        ("get /api/status", b"", 405, "not allowed"),  # methods are case-sensitive
+        ("PATCH /api/nothing", b"{}", 404, "no route"),
     ],
 )
 def test_hostile_requests_get_a_json_error_and_change_nothing(console, head, body, status, word):
-    port = console._httpd.server_address[1]
+    port = console.port
     method, path = head.split()
-    length = {"bad Content-Length": "-1", "ended after 18 of 100": "100"}.get(word, str(len(body)))
+    length = {"bad HTTP request": "-1"}.get(word, str(len(body)))
     request = (
         f"{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
-        f"Content-Type: application/json\r\nContent-Length: {length}\r\n\r\n"
+        f"Content-Type: application/json\r\nContent-Length: {length}\r\nConnection: close\r\n\r\n"
     ).encode() + body
-    reply = _raw_socket(console, request)
+    reply = _raw_socket(console, request, half_close=False)
     head_line, _, rest = reply.partition(b"\r\n")
     assert head_line.split()[1] == str(status).encode(), reply[:300]
-    assert word.encode() in rest
+    headers, _, payload = rest.partition(b"\r\n\r\n")
+    assert b"content-type: application/json" in headers.lower()
+    assert word in json.loads(payload)["error"]
     assert not console.control.paused and not console.control.stopped
     if status == 405:
-        assert b"Allow: " in rest
+        assert b"allow: " in headers.lower()
+
+
+def test_a_body_cut_short_changes_nothing(console):
+    """The client sends 18 of 100 bytes and hangs up: nothing is acted on (the connection is
+    closed; a reply, if one gets out, is a JSON 400)."""
+    request = (
+        f"POST /api/control HTTP/1.1\r\nHost: 127.0.0.1:{console.port}\r\n"
+        "Content-Type: application/json\r\nContent-Length: 100\r\n\r\n"
+    ).encode() + b'{"action":"pause"}'
+    reply = _raw_socket(console, request)
+    assert reply == b"" or reply.split()[1] == b"400"
+    assert not console.control.paused and not console.control.stopped
 
 
 def test_an_answer_racing_a_stop_is_either_taken_or_refused(store_path):
