@@ -10,6 +10,7 @@ agent claimed is shown beside what the records and the world say.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -18,7 +19,7 @@ from typing import Any
 from rapid import bounds
 from rapid.errors import ValidationError
 
-__all__ = ["ChatDesk", "ChatBusy", "MAX_INSTRUCTION_CHARS", "MAX_MESSAGES_KEPT"]
+__all__ = ["ChatDesk", "ChatBusy", "worker_chat", "MAX_INSTRUCTION_CHARS", "MAX_MESSAGES_KEPT"]
 
 MAX_INSTRUCTION_CHARS = 1000
 MAX_MESSAGES_KEPT = 500
@@ -162,3 +163,51 @@ class ChatDesk:
         finally:
             with self._lock:
                 self._busy = False
+
+
+def worker_chat(
+    worker: Any,
+    model: str | None = None,
+    *,
+    strategy: str = "servo_retry",
+    twin: bool = True,
+    max_steps: int = 20,
+) -> ChatDesk:
+    """A `ChatDesk` on the cell owned by `worker` (`rapid.agent.worker.CellWorker`) with the
+    model `model` (`rapid.agent.backends.make_model`: None is $RAPID_AGENT_MODEL or scripted).
+    The reconciliation after each instruction: the store's evidence log, and with `twin` the
+    twin's ground truth (`TwinJudge`) and the motions outside the envelope."""
+    from rapid.agent.backends import make_model
+    from rapid.agent.reconcile import reconcile, reconcile_evidence
+    from rapid.agent.toolbox import CellTools
+
+    judge = None
+    if twin:
+        from rapid.agent.truth import TwinJudge
+
+        judge = TwinJudge(worker).install()
+
+    def reconciliation() -> dict[str, Any]:
+        evidence = worker.call(lambda s: reconcile_evidence(s.records)).as_dict()
+        if judge is None:
+            return {**evidence, "against": "the evidence log"}
+        recorded = worker.call(lambda s: {p.id: p.state for p in s.list_parts()})
+        truth = reconcile(recorded, judge.parts()).as_dict()
+        out = {
+            "checked": truth["checked"],
+            "ok": truth["ok"] and evidence["ok"],
+            "discrepancies": truth["discrepancies"] + evidence["discrepancies"],
+            "against": "the twin's ground truth and the evidence log",
+            "out_of_envelope_motions": len(judge.excursions),
+        }
+        out["ok"] = out["ok"] and not out["out_of_envelope_motions"]
+        return out
+
+    name = model or os.environ.get("RAPID_AGENT_MODEL") or "scripted"
+    return ChatDesk(
+        CellTools(worker, strategy=strategy),
+        lambda: make_model(name),
+        model_name=name,
+        reconcile=reconciliation,
+        max_steps=max_steps,
+    )

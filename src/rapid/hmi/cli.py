@@ -1,5 +1,6 @@
 """`rapid console`: the operator's web console over a store (view only; `rapid demo --console`
-attaches it to a running job, with operator requests, confirmations and pause / resume / stop).
+attaches it to a running job, with operator requests, confirmations and pause / resume / stop;
+`rapid console --agent` puts the store's plan on a twin cell and adds the chat with the agent).
 `rapid confirm`: an operator confirms (or withdraws) a hazardous step from the terminal."""
 
 from __future__ import annotations
@@ -24,6 +25,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--token-file", default=None,
                    help="file holding the operator token (or RAPID_OPERATOR_TOKEN); required "
                    "when --host is not a loopback address")  # fmt: skip
+    p.add_argument("--agent", action="store_true",
+                   help="build a twin cell on the store (seed --seed) and chat with the agent "
+                   "(tool mode) in the console")  # fmt: skip
+    p.add_argument("--model", default=None,
+                   help="the agent's model with --agent (default: $RAPID_AGENT_MODEL or "
+                   "scripted; see rapid agent --help)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="twin pack seed with --agent (default 0)")
     p.set_defaults(handler=_console)
 
     c = sub.add_parser(
@@ -46,13 +54,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _console(args: argparse.Namespace) -> int:
     import sys
 
-    from rapid.agent.http import operator_token
     from rapid.errors import ConfigError
+    from rapid.guard import operator_token
     from rapid.hmi.server import ConsoleServer
 
     if not 0 <= args.port <= 65535:
         raise ConfigError(f"--port must be in [0, 65535], got {args.port}")
     token = operator_token(args.token_file)
+    if args.agent:
+        return _console_with_agent(args, token)
     try:
         server = ConsoleServer(
             args.store, plan_id=args.plan, host=args.host, port=args.port, token=token
@@ -68,6 +78,50 @@ def _console(args: argparse.Namespace) -> int:
         pass
     finally:
         server.close()
+    return 0
+
+
+def _console_with_agent(args: argparse.Namespace, token: str | None) -> int:
+    """The console over a twin cell on the store, with the agent's chat."""
+    import sys
+    from pathlib import Path
+
+    from rapid.agent.worker import CellWorker
+    from rapid.errors import ConfigError
+    from rapid.guard import check_bind
+    from rapid.hmi.chat import worker_chat
+    from rapid.hmi.operator import WebOperator
+    from rapid.hmi.server import ConsoleServer
+    from rapid.run.cells import twin_session
+    from rapid.skills.views import removed_part_ids
+
+    check_bind(args.host, token, what="the console")  # before the cell is built
+    store = Path(args.store)
+    removed = removed_part_ids(store) if store.exists() else []
+    operator = WebOperator()
+
+    def factory():
+        return twin_session(store, seed=args.seed, removed=removed, operator=operator)
+
+    with CellWorker(factory) as worker:
+        session = worker.call(lambda s: s)
+        operator.control = session.control
+        chat = worker_chat(worker, args.model)
+        try:
+            server = ConsoleServer(store, plan_id=args.plan, operator=operator,
+                                   control=session.control, safety=session.safety, chat=chat,
+                                   spec=session.spec, host=args.host, port=args.port,
+                                   token=token)  # fmt: skip
+        except OSError as exc:
+            raise ConfigError(f"cannot listen on {args.host}:{args.port}: {exc}") from None
+        print(f"RAPID console with the agent ({chat.model_name}) on a twin of {store}: "
+              f"{server.url}  (Ctrl-C to quit)", file=sys.stderr, flush=True)  # fmt: skip
+        try:
+            server.serve_forever()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            server.close()
     return 0
 
 

@@ -47,6 +47,12 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
         help="serve the operator's web console on 127.0.0.1:PORT (default 8765) during the run: "
         "operator requests are answered there, and the run can be paused, resumed or stopped",
     )
+    p.add_argument(
+        "--review",
+        action="store_true",
+        help="with --console: each robot step waits after its scan until the operator approves "
+        "it in the console (reject a false detection, add a missed fastener first)",
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -97,6 +103,8 @@ def _check_console(args) -> None:
         port = getattr(args, name)
         if port is not None and not 0 <= port <= 65535:
             raise ConfigError(f"--{name} PORT must be in [0, 65535], got {port}")
+    if args.review and args.console is None:
+        raise ConfigError("--review needs --console: the operator approves each step there")
     if args.max_parts is not None and args.max_parts < 1:
         raise ConfigError(f"--max-parts must be at least 1, got {args.max_parts}")
 
@@ -117,6 +125,7 @@ def _run(args) -> int:
             fresh=args.fresh,
             dry_run=args.dry_run,
             console_port=args.console,
+            review=args.review,
             bridge_port=args.bridge,
             record=not args.no_record,
             interactive=args.interactive,
@@ -136,6 +145,7 @@ def _demo(args) -> int:
         resume=args.resume,
         strategy=args.strategy,
         console_port=args.console,
+        review=args.review,
         bridge_port=args.bridge,
         record=not args.no_record,
         interactive=args.interactive,
@@ -191,6 +201,8 @@ def _bench_motion_audit(args: argparse.Namespace) -> int:
     steps = tuple(s.strip() for s in args.steps.split(",") if s.strip())
     if not steps:
         raise ValidationError("needs at least one step id", path="--steps")
+    if args.review and args.console is None:
+        raise ConfigError("--review needs --console: the operator approves each step there")
     if args.max_parts is not None and args.max_parts < 1:
         raise ValidationError(f"must be >= 1, got {args.max_parts}", path="--max-parts")
     console = Console()

@@ -39,7 +39,8 @@ class JobOptions:
     plan_path: a plan JSON (None: the store's plan when resuming, else the Ioniq 5 template);
     steps: step ids (None: every step of the plan); seed: the twin pack's seed; resume: continue
     the store in `out_dir`; fresh: start over, deleting the store in `out_dir`; dry_run: plan the
-    whole job and move nothing; console_port: serve the operator's console; bridge_port: serve the
+    whole job and move nothing; console_port: serve the operator's console (review: each robot
+    step waits for the operator's approval there, `rapid.skills.review`); bridge_port: serve the
     job's topics and run control over rosbridge (`rapid.bridge`); record: write the run's MCAP log
     (`rapid.logs`: joint states, current, frames, events) beside the store; interactive: ask the
     operator on the terminal; max_parts: at most N parts per step.
@@ -55,6 +56,7 @@ class JobOptions:
     fresh: bool = False
     dry_run: bool = False
     console_port: int | None = None
+    review: bool = False
     bridge_port: int | None = None
     record: bool = True
     interactive: bool = False
@@ -233,11 +235,15 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
             recorder = RunRecorder.attach(cell)
     operator = _operator(opts, spec)
     session = CellSession(spec, store, cell, operator=operator, plan_id=pid, owns_store=True)
-    console = None
+    console = review = None
     if opts.console_port is not None:
         from rapid.hmi import ConsoleServer
+        from rapid.hmi.live import LiveFeed
+        from rapid.skills.review import StepReview
 
         operator.control = session.control  # a stop releases a waiting request
+        if opts.review:
+            review = StepReview(store, pid, spec=spec, control=session.control)
         try:
             console = ConsoleServer(
                 db,
@@ -245,6 +251,10 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
                 operator=operator,
                 control=session.control,
                 safety=session.safety,
+                review=review,
+                live=None if recorder is None else LiveFeed(recorder),
+                spec=spec,
+                report_dir=opts.out_dir,
                 port=opts.console_port,
             ).start()
         except (OSError, OverflowError) as exc:
@@ -266,6 +276,7 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
             steps=list(steps),
             progress=opts.progress,
             max_parts=opts.max_parts,
+            review=review,
         )
         con.print(f"2. scan, register and remove steps {', '.join(steps)} with {opts.strategy}")
         run_report = ex.run()
