@@ -201,8 +201,6 @@ def _bench_motion_audit(args: argparse.Namespace) -> int:
     steps = tuple(s.strip() for s in args.steps.split(",") if s.strip())
     if not steps:
         raise ValidationError("needs at least one step id", path="--steps")
-    if args.review and args.console is None:
-        raise ConfigError("--review needs --console: the operator approves each step there")
     if args.max_parts is not None and args.max_parts < 1:
         raise ValidationError(f"must be >= 1, got {args.max_parts}", path="--max-parts")
     console = Console()
