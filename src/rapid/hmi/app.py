@@ -216,7 +216,7 @@ def build_app(console: ConsoleServer) -> Starlette:
     async def fault(request: Request, exc: Exception) -> Response:
         return _error(500, f"internal error ({type(exc).__name__}: {exc})"[:500])
 
-    return Starlette(
+    app = Starlette(
         routes=routes,
         exception_handlers={
             HTTPException: http_error,
@@ -225,3 +225,35 @@ def build_app(console: ConsoleServer) -> Starlette:
             Exception: fault,
         },
     )
+    return CachedViews(app, console)
+
+
+_CACHED = {f"/api/{name}": name for name in
+           ("status", "requests", "detections", "camera", "current", "review", "runs", "chat")}  # fmt: skip
+_CACHED["/api/parts"] = "parts"
+_HEADERS = [
+    (b"content-type", b"application/json"),
+    (b"cache-control", b"no-store"),
+]
+
+
+class CachedViews:
+    """The fast path: a `GET` of a main view without a query is answered with the cached bytes
+    at once (no routing, no thread); everything else goes to `app`. A page's stream and its
+    polls cost the same whatever the number of pages."""
+
+    def __init__(self, app: Any, console: ConsoleServer) -> None:
+        self.app = app
+        self.console = console
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] == "http" and scope["method"] in ("GET", "HEAD"):
+            name = _CACHED.get(scope["path"])
+            if name is not None and not scope.get("query_string"):
+                body = self.console.state.bytes_of(name)
+                headers = [*_HEADERS, (b"content-length", str(len(body)).encode())]
+                await send({"type": "http.response.start", "status": 200, "headers": headers})
+                await send({"type": "http.response.body",
+                            "body": b"" if scope["method"] == "HEAD" else body})  # fmt: skip
+                return
+        await self.app(scope, receive, send)

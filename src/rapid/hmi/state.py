@@ -189,6 +189,9 @@ class ConsoleState:
 
     def latest_events(self, limit: int, **filters: Any) -> list[dict[str, Any]]:
         """The latest `limit` folded events matching `filters`, oldest first."""
+        if all(v is None for v in filters.values()):
+            with self._lock:
+                return self.fold.events[-limit:]
         with self._lock:
             n = len(self.fold.events)
         everything = self.events_after(0, n + 1, **filters)
