@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["register", "DEFAULT_CONSOLE_PORT"]
+__all__ = ["register", "register_bench", "DEFAULT_CONSOLE_PORT"]
 
 DEFAULT_CONSOLE_PORT = 8765
 
@@ -155,3 +155,30 @@ def _confirm(args: argparse.Namespace) -> int:
         conf = policy.confirm(args.step, args.operator)
         print(f"step {conf.step_id} ({', '.join(conf.hazards)}) confirmed by {conf.operator}")
     return 0
+
+
+def register_bench(bench_sub: argparse._SubParsersAction) -> None:
+    b = bench_sub.add_parser(
+        "console",
+        help="concurrent clients on the console of a running demo (p50 / p99 per round)",
+        description="Starts `rapid demo --console` in its own process and measures rounds of N "
+        "concurrent clients (127.0.0.1), each GETting the console's main JSON views, while the "
+        "demo's run is running; the operator's requests are answered between rounds.",
+    )
+    b.add_argument("--clients", type=int, default=200, help="concurrent clients (default 200)")
+    b.add_argument("--rounds", type=int, default=5, help="rounds while the demo runs (default 5)")
+    b.add_argument("--max-parts", type=int, default=2, help="the demo's --max-parts (default 2)")
+    b.add_argument("--seed", type=int, default=0, help="twin pack seed (default 0)")
+    b.add_argument("--p99-limit-s", type=float, default=1.0,
+                   help="exit 1 when a round's p99 exceeds this [s] (default 1)")  # fmt: skip
+    b.add_argument("--json", metavar="PATH", help="write the rounds as JSON")
+    b.set_defaults(handler=_bench)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from rapid.errors import ConfigError
+    from rapid.hmi.bench import main
+
+    if args.clients < 1 or args.rounds < 1 or args.max_parts < 1:
+        raise ConfigError("--clients, --rounds and --max-parts must be at least 1")
+    return main(args)
