@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import urllib.error
 import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,10 +77,9 @@ def _post(port: int, path: str, body: dict) -> None:
         method="POST",
         headers={"Content-Type": "application/json"},
     )
-    try:
+    # refused: answered meanwhile, or the run stopped; nothing to do
+    with contextlib.suppress(urllib.error.HTTPError):
         urllib.request.urlopen(req, timeout=10).close()
-    except urllib.error.HTTPError:
-        pass  # answered meanwhile, or the run stopped: nothing to do
 
 
 def _answer_requests(port: int) -> int:
