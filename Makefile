@@ -17,7 +17,7 @@ DEB_INSTALLED = dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test lint format clean system-packages system-kdl
+.PHONY: setup demo test lint format clean system-packages system-kdl console-screenshots
 
 setup: system-packages $(STAMP) system-kdl
 
@@ -69,6 +69,10 @@ lint: setup
 format: setup
 	$(BIN)/ruff check --fix src tests
 	$(BIN)/ruff format src tests
+
+# The console's screenshots in docs/console.md, taken again by its browser tests.
+console-screenshots: setup
+	RAPID_CONSOLE_SCREENSHOTS=docs/console $(BIN)/python -m pytest -q tests/e2e/test_e2e_console_cockpit.py
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache .hypothesis

@@ -327,7 +327,14 @@ def test_the_runs_the_report_and_the_event_log(browser, cell):
 
     from rapid.run.report import write_report
 
-    last = cell.reports[-1]
+    if cell.reports:
+        last = cell.reports[-1]
+    else:  # run alone (another worker ran the others): a run of its own to report
+        from rapid.skills.executor import ExecutionReport
+
+        run = cell.store.start_run(actor="executor")
+        cell.store.end_run(run, "completed", actor="executor")
+        last = ExecutionReport(run, "completed")
     write_report(cell.out, spec=cell.spec, store=cell.store, plan_id=cell.session.plan_id,
                  steps=["s01", "s04"], seed=0, title="cockpit", run_report=last,
                  clock_breakdown={}, wall_time_s=1.0)  # fmt: skip
