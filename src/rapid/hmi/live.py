@@ -71,7 +71,7 @@ class LiveFeed:
 
     def latest_frame(self) -> tuple[FrameInfo, bytes] | None:
         rec = self.recorder.recording
-        with self.recorder._lock:
+        with self.recorder.lock:
             if not rec.frames:
                 return None
             i = len(rec.frames) - 1
@@ -82,26 +82,31 @@ class LiveFeed:
     def cell_of_wall(self, wall_s: float) -> float:
         """The cell time at wall time `wall_s` [s] (see `rapid.logs.mcap_log.Timeline`)."""
         rec = self.recorder.recording
-        with self.recorder._lock:
-            pairs = list(rec.clock)
-        if not rec.simulated or not pairs:
-            return rec.cell0_s + (wall_s - rec.wall0_s)
-        i = bisect.bisect_right([w for w, _ in pairs], wall_s) - 1
-        return pairs[max(i, 0)][1]
+        with self.recorder.lock:
+            pairs = rec.clock
+            if not rec.simulated or not pairs:
+                return rec.cell0_s + (wall_s - rec.wall0_s)
+            i = bisect.bisect_right(pairs, wall_s, key=lambda pair: pair[0]) - 1
+            return pairs[max(i, 0)][1]
 
     def now_cell(self) -> float:
         return float(self.recorder.now())
 
     def trace(self, t0_cell: float, t1_cell: float | None) -> dict[str, Any]:
         """The current samples between cell times `t0_cell` and `t1_cell` (None: up to now):
-        `t_s` (from `t0_cell`) and `current_a`, thinned to `MAX_TRACE_POINTS`."""
-        self.recorder.sync()
+        `t_s` (from `t0_cell`) and `current_a`, thinned to `MAX_TRACE_POINTS`. Only what the
+        recorder pulled already (at the cell's own device calls: the console never calls a
+        device from its thread)."""
         rec = self.recorder.recording
-        with self.recorder._lock:
+        with self.recorder.lock:
             samples = rec.current
-            times = [s[0] for s in samples]
-            lo = bisect.bisect_left(times, t0_cell)
-            hi = len(samples) if t1_cell is None else bisect.bisect_right(times, t1_cell)
+            first = lambda sample: sample[0]  # noqa: E731 - the sample's cell time
+            lo = bisect.bisect_left(samples, t0_cell, key=first)
+            hi = (
+                len(samples)
+                if t1_cell is None
+                else bisect.bisect_right(samples, t1_cell, key=first)
+            )
             window = samples[lo:hi]
         t = np.array([s[0] for s in window], dtype=float)
         i = np.array([s[1] for s in window], dtype=float)

@@ -141,6 +141,12 @@ class RunRecorder:
         self._cell = None
         self._nut = None
 
+    @property
+    def lock(self) -> threading.RLock:
+        """Held while the recording changes: a reader on another thread (the console) holds it
+        to read the recording consistently."""
+        return self._lock
+
     # ---- what the wrappers report ------------------------------------------------------------
     def now(self) -> float:
         """The cell clock [s]."""
