@@ -383,7 +383,7 @@ class ConsoleServer:
     def _review_view(self) -> dict[str, Any]:
         rev = self.review
         pending = None if rev is None else rev.pending()
-        actions = [e for e in self.state.fold.operator_actions][-50:]
+        actions = self.state.fold.operator_actions[-50:]
         return {
             "attached": rev is not None,
             "pending": None if pending is None else pending.as_dict(),
@@ -589,6 +589,11 @@ class ConsoleServer:
                 409, "robot steps are not reviewed in this console (run with --review)"
             )
         return self.review
+
+    @staticmethod
+    def _not_waiting(exc: ValidationError) -> _HttpError:
+        """A review action on a step that is not waiting is a conflict (409), else a 400."""
+        return _HttpError(409 if exc.path == "step_id" else 400, str(exc))
 
     def approve(self, step_id: str, body: dict[str, Any]) -> dict[str, Any]:
         _fields(body, {"operator"})
