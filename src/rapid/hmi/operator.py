@@ -26,17 +26,25 @@ MAX_ANSWERED_KEPT = 50
 
 @dataclass
 class OperatorRequest:
-    """One open request: `id` (unique per operator), the instruction and when it was asked."""
+    """One open request: `id` (unique per operator), the instruction and when it was asked;
+    `confirmation`: a yes / no question whose yes is recorded under the answerer's name (a
+    hazardous step's confirmation), not a task."""
 
     id: int
     instruction: str
     asked_at: float
+    confirmation: bool = False
     answer: str | None = None
     answered_by: str | None = None
     _done: threading.Event = field(default_factory=threading.Event, repr=False)
 
     def to_json(self) -> dict:
-        return {"id": self.id, "instruction": self.instruction, "asked_at": self.asked_at}
+        return {
+            "id": self.id,
+            "instruction": self.instruction,
+            "asked_at": self.asked_at,
+            "confirmation": self.confirmation,
+        }
 
 
 class WebOperator(OperatorChannel):
@@ -72,16 +80,16 @@ class WebOperator(OperatorChannel):
     def confirmed_by(self, question: str) -> str | None:
         """Who confirmed (the name given with the answer, else this channel's name); None when
         declined, stopped or timed out."""
-        req = self._ask(question)
+        req = self._ask(question, confirmation=True)
         if req is None or (req.answer or "").strip().lower() not in YES_ANSWERS:
             return None
         return req.answered_by or self.name
 
-    def _ask(self, instruction: str) -> OperatorRequest | None:
+    def _ask(self, instruction: str, *, confirmation: bool = False) -> OperatorRequest | None:
         """Wait for the answer: the answered request, None when nobody answered."""
         if self.control is not None and self.control.stopped:
             return None  # the run is over: nobody is asked
-        req = OperatorRequest(next(self._ids), str(instruction), time.time())
+        req = OperatorRequest(next(self._ids), str(instruction), time.time(), confirmation)
         with self._lock:
             self._open[req.id] = req
         deadline = None if self.timeout_s is None else time.monotonic() + self.timeout_s

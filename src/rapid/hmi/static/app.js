@@ -133,7 +133,7 @@ function renderRequests(r) {
     const input = el("input", { class: "answer-text", placeholder: "or say what happened" });
     const done = el("button", { class: "primary answer-done" }, "Done");
     const send = el("button", { class: "answer-send" }, "Send");
-    const hv = /HIGH VOLTAGE|HAZARDOUS/.test(q.instruction);
+    const hv = q.confirmation;  // a hazardous step's confirmation: recorded under the name
     const item = el("li", { class: hv ? "request hazard" : "request", dataset: { id: String(q.id) } },
       el("div", { class: "instruction" }, q.instruction), done, " ", input, " ", send);
     const reply = async (text) => {
