@@ -170,8 +170,11 @@ class ConsoleServer:
         self._closing = False
         self._uv: Any = None
         self._thread: threading.Thread | None = None
-        self.port = port
-        self._sock = _bind(host, port)
+        try:
+            self._sock = _bind(host, port)
+        except BaseException:
+            self.records.close()
+            raise
         self.port = int(self._sock.getsockname()[1])
 
     # ---- lifecycle ----------------------------------------------------------------------------
