@@ -26,8 +26,8 @@ pytestmark = pytest.mark.skipif(
 TIMEOUT_S = 10
 
 
-@pytest.fixture
-def browser():
+@pytest.fixture(scope="module")
+def browser():  # one for the module: a start costs seconds; each test has its own origin
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
 
@@ -185,6 +185,7 @@ def test_a_view_only_console_says_so(browser, tmp_path):
     with Store.open(path) as store:
         store.import_plan(ioniq5(CellSpec.default()), actor="test")
     with ConsoleServer(path) as server:
+        browser.get_log("browser")  # drained: what earlier tests of the module logged
         browser.get(server.url)
         wait(browser, lambda d: d.find_element(By.ID, "control-state").text == "view only", "view")
         note = browser.find_element(By.ID, "requests-none")
