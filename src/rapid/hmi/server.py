@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import re
 import threading
 import time
@@ -278,7 +279,7 @@ class ConsoleServer:
             "chat": lambda: None if chat is None else chat.token(),
             "frame": lambda: None if live is None else live.token()[0],
             "current": lambda: None if live is None else live.token()[1] // 20,
-            "report": lambda: _mtime(self.report_dir / "report.json"),
+            "report": self._report_token,
         }
         store = {"store"}
         state.views = {
@@ -293,6 +294,16 @@ class ConsoleServer:
             "chat": (self._chat_view, frozenset({"chat"})),
         }
         return state
+
+    def _report_token(self) -> tuple[tuple[str, float], ...]:
+        """The report's files and their times: a change shows the new report and plots."""
+        try:
+            entries = list(os.scandir(self.report_dir))
+        except OSError:
+            return ()
+        return tuple(
+            sorted((e.name, e.stat().st_mtime) for e in entries if _REPORT_FILE.match(e.name))
+        )
 
     def _status(self) -> dict[str, Any]:
         counts = self.records.step_counts()
@@ -697,11 +708,6 @@ def _bind(host: str, port: int):
     return sock
 
 
-def _mtime(path: Path) -> float | None:
-    try:
-        return path.stat().st_mtime
-    except OSError:
-        return None
 
 
 def _fields(body: dict[str, Any], allowed: set[str]) -> None:
