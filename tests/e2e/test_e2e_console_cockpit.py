@@ -251,7 +251,7 @@ def test_a_rejected_detection_is_not_attempted_and_an_added_fastener_is(browser,
     browser.find_element(By.ID, "review-mode-add").click()
     click_map_at(browser, where.x, where.y)
     wait(browser, lambda d: _circle(d, "s01.added01"), "the added fastener")
-    assert browser.find_element(By.ID, "review-count").text == "2"
+    wait(browser, lambda d: d.find_element(By.ID, "review-count").text == "2", "two to remove")
     screenshot(browser, "review-panel", "review")
     assert t.is_alive() and _attempted(cell.store, seq0) == []  # still waiting
     browser.find_element(By.ID, "review-approve").click()
