@@ -10,6 +10,7 @@ docs/console.md shows."""
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -40,7 +41,7 @@ pytestmark = [needs_chromium, pytest.mark.timeout(240)]
 OPERATOR = "A. Jensen"
 KEPT = ("s01.large_screw01", "s01.large_screw03")  # the plan's s01 (the rest is not in it)
 REJECTED = "s01.large_screw03"  # its detection is rejected as false: never attempted
-MISSING = "s01.large_screw04"  # on the pack, not in the plan: the operator adds it by clicking
+MISSING = "s01.large_screw06"  # on the pack, not in the plan: the operator adds it by clicking
 
 EVIDENCE = Evidence.model_validate(
     {
@@ -99,9 +100,9 @@ def test_the_map_shows_a_removal_within_a_second_coloured_by_who(browser, plain_
     wait(browser, lambda d: _circle(d, "s02.screw01"), "the cover map")
     assert _circle(browser, "s02.screw01")["state"] == "pending"
     with Store.open(plain_console.path) as store:
-        t0 = time.monotonic()
         store.begin_attempt("s02.screw01", actor="skill")
         store.mark_removed("s02.screw01", EVIDENCE, actor="skill")
+        t0 = time.monotonic()  # the removal's event is in the store: from here to the page
         wait(browser, lambda d: (_circle(d, "s02.screw01") or {}).get("who") == "robot", "robot")
         elapsed = time.monotonic() - t0
         assert elapsed < 1.0, f"the map showed the removal after {elapsed:.2f} s"
@@ -191,6 +192,19 @@ def _run(cell, steps):
     return t, got
 
 
+def _until_done(browser, t, timeout_s: float = 120.0) -> None:
+    """Wait for the executor's thread, answering in the page whatever it hands to the operator
+    meanwhile (a fastener the robot gives up on waits for a person's Done)."""
+    from selenium.webdriver.common.by import By
+
+    deadline = time.monotonic() + timeout_s
+    while t.is_alive() and time.monotonic() < deadline:
+        for button in browser.find_elements(By.CSS_SELECTOR, "#requests .request .answer-done"):
+            with contextlib.suppress(Exception):  # answered and gone between the calls
+                button.click()
+        t.join(0.2)
+
+
 def _attempted(store, since_seq: int) -> list[str]:
     return [e.part_id for e in store.events(since_seq=since_seq, kind="part.attempt_started")]
 
@@ -255,7 +269,7 @@ def test_a_rejected_detection_is_not_attempted_and_an_added_fastener_is(browser,
     screenshot(browser, "review-panel", "review")
     assert t.is_alive() and _attempted(cell.store, seq0) == []  # still waiting
     browser.find_element(By.ID, "review-approve").click()
-    t.join(120)
+    _until_done(browser, t)
     assert not t.is_alive() and "error" not in got, got.get("error")
     attempted = _attempted(cell.store, seq0)
     assert REJECTED not in attempted

@@ -41,6 +41,16 @@ class FrameInfo:
         uvw = self.K @ p
         return float(uvw[0] / uvw[2]), float(uvw[1] / uvw[2])
 
+    def project_many(self, p_world: np.ndarray) -> np.ndarray:
+        """Pixels (N, 2) of points `p_world` (N, 3) [m]; NaN for a point behind the camera."""
+        T_cw = np.linalg.inv(self.T_world_camera)
+        p = np.asarray(p_world, dtype=float) @ T_cw[:3, :3].T + T_cw[:3, 3]
+        uvw = p @ self.K.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = uvw[:, :2] / uvw[:, 2:3]
+        uv[p[:, 2] <= 1e-6] = np.nan
+        return uv
+
     def ray_to_plane(self, u: float, v: float, z_world: float) -> np.ndarray | None:
         """Where the ray through pixel (u, v) meets the plane z = `z_world` (world [m])."""
         d_cam = np.linalg.inv(self.K) @ np.array([u, v, 1.0])

@@ -167,6 +167,7 @@ class ConsoleServer:
         self.review = review
         self.live = live
         self.chat = chat
+        self._parts: dict[str, Any] | None = None  # the parts view's last read
         self.state = self._build_state(plan)
         self._closing = False
         self._uv: Any = None
@@ -362,7 +363,16 @@ class ConsoleServer:
         }
 
     def _parts_view(self) -> dict[str, Any]:
+        """Every part in plan order; after the first read only the parts whose events came
+        since are read again (a removal costs one part's query, not the plan's)."""
         who = dict(self.state.fold.who)
+        dirty = self.state.take_dirty_parts()
+        if dirty is None or self._parts is None:
+            self._parts = {p.id: p for p in self.records.parts()}
+        else:
+            for pid in dirty:
+                if pid in self._parts:
+                    self._parts[pid] = self.records.part(pid)
         return {
             "parts": [
                 {
@@ -379,7 +389,7 @@ class ConsoleServer:
                     "fastener": p.kind in ("screw", "nut", "bolt"),
                     "removed_by": who.get(p.id) if p.state == "removed" else None,
                 }
-                for p in self.records.parts()
+                for p in self._parts.values()
             ]
         }
 
@@ -405,30 +415,33 @@ class ConsoleServer:
         }
 
     def _detections_view(self) -> dict[str, Any]:
+        """The stored detections, each drawn on the latest frame: its centroid (`world`) and the
+        corners of its extent projected with that frame's intrinsics and pose (all at once)."""
         dets = self.records.detections(500, include_rejected=True)
         frame = None if self.live is None else self.live.latest_frame()
         info = None if frame is None else frame[0]
-        out = []
-        for d in dets:
-            item = d.as_dict()
-            item["uv"] = None
-            item["box_uv"] = None
-            if info is not None and d.frame == "world":
-                c = np.asarray(d.centroid_m, dtype=float)
-                uv = info.project(c)
-                if uv is not None and 0 <= uv[0] < info.width and 0 <= uv[1] < info.height:
-                    half = 0.5 * np.asarray(d.extent_m or (0.012, 0.012, 0.0), dtype=float)
-                    corners = [
-                        info.project(c + np.array([sx * half[0], sy * half[1], 0.0]))
-                        for sx in (-1, 1)
-                        for sy in (-1, 1)
-                    ]
-                    pts = [p for p in corners if p is not None]
-                    if pts:
-                        us, vs = [p[0] for p in pts], [p[1] for p in pts]
-                        item["box_uv"] = [min(us), min(vs), max(us), max(vs)]
-                    item["uv"] = [round(uv[0], 1), round(uv[1], 1)]
-            out.append(item)
+        out = [dict(d.as_dict(), uv=None, box_uv=None) for d in dets]
+        world = [i for i, d in enumerate(dets) if d.frame == "world"]
+        if info is not None and world:
+            c = np.array([dets[i].centroid_m for i in world], dtype=float)
+            half = 0.5 * np.array(
+                [dets[i].extent_m or (0.012, 0.012, 0.0) for i in world], dtype=float
+            )
+            signs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]], dtype=float)
+            corners = c[:, None, :] + np.concatenate(
+                [signs[None, :, :] * half[:, None, :2], np.zeros((len(world), 4, 1))], axis=2
+            )
+            uv_c = info.project_many(c)
+            uv_k = info.project_many(corners.reshape(-1, 3)).reshape(len(world), 4, 2)
+            for k, i in enumerate(world):
+                u, v = uv_c[k]
+                if not (np.isfinite(u) and 0 <= u < info.width and 0 <= v < info.height):
+                    continue
+                out[i]["uv"] = [round(float(u), 1), round(float(v), 1)]
+                pts = uv_k[k][np.isfinite(uv_k[k]).all(axis=1)]
+                if len(pts):
+                    lo, hi = pts.min(axis=0), pts.max(axis=0)
+                    out[i]["box_uv"] = [round(float(x), 1) for x in (*lo, *hi)]
         return {
             "frame": None if info is None else {"index": info.index, "t_s": info.t_s},
             "detections": out,
@@ -706,8 +719,6 @@ def _bind(host: str, port: int):
         raise
     sock.set_inheritable(True)
     return sock
-
-
 
 
 def _fields(body: dict[str, Any], allowed: set[str]) -> None:

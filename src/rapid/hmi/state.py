@@ -129,6 +129,7 @@ class ConsoleState:
         self._subscribers: set[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = set()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._dirty_parts: set[str] | None = None  # None: every part (read them all)
         self.error: str | None = None
 
     # ---- reading ------------------------------------------------------------------------------
@@ -279,6 +280,10 @@ class ConsoleState:
         kind, pid, data = e["kind"], e["part_id"], e["data"]
         if kind == "part.added" and pid is not None:
             self.step_of[pid] = str(data.get("step_id", ""))
+        if kind == "part.added" or kind.startswith("plan."):
+            self._dirty_parts = None  # a new part, a new plan: read them all, in plan order
+        elif pid is not None and self._dirty_parts is not None:
+            self._dirty_parts.add(pid)
         if pid is not None:
             hist = f.history.setdefault(pid, [])
             hist.append(e)
@@ -325,6 +330,13 @@ class ConsoleState:
                 f.who[pid] = "operator"
             elif f.who.get(pid) and data.get("to") != "removed":
                 f.who.pop(pid, None)
+
+    def take_dirty_parts(self) -> set[str] | None:
+        """The parts whose events came since the last call (None: all of them); the parts view
+        re-reads only those."""
+        with self._lock:
+            dirty, self._dirty_parts = self._dirty_parts, set()
+            return dirty
 
     # ---- pushing ------------------------------------------------------------------------------
     def subscribe(self) -> asyncio.Event:
