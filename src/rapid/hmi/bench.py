@@ -129,7 +129,10 @@ def run_console_bench(
                     raise RapidError(f"the demo's console did not answer within {startup_s:.0f} s")
                 time.sleep(0.2)
             while len(bench.rounds) < rounds and proc.poll() is None:
-                run = _get(port, "/api/status")["run"]
+                try:
+                    run = _get(port, "/api/status")["run"]
+                except OSError:  # the job ended and its console with it
+                    break
                 if run is None or run["status"] != "running":
                     break
                 result: LoadResult = hammer(port, clients=clients, timeout_s=timeout_s)
@@ -138,9 +141,11 @@ def run_console_bench(
                 bench.rounds.append(row)
                 if progress is not None:
                     progress(row)
-                bench.answered_requests += _answer_requests(port)
+                with contextlib.suppress(OSError):  # the job ended, and its console with it
+                    bench.answered_requests += _answer_requests(port)
             while proc.poll() is None:  # let it finish: answer what it asks
-                bench.answered_requests += _answer_requests(port)
+                with contextlib.suppress(OSError):  # the job ended, and its console with it
+                    bench.answered_requests += _answer_requests(port)
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     proc.wait(timeout=0.5)
             bench.demo_rc = proc.returncode

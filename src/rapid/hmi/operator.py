@@ -106,8 +106,11 @@ class WebOperator(OperatorChannel):
 
     def pending(self) -> list[OperatorRequest]:
         """The requests waiting for an answer, oldest first."""
-        with self._lock:
-            return sorted(self._open.values(), key=lambda r: r.id)
+        with (
+            self._lock
+        ):  # an answered one is no longer pending, though its asker may not have woken
+            return sorted((r for r in self._open.values() if not r._done.is_set()),
+                          key=lambda r: r.id)  # fmt: skip
 
     def answer(self, request_id: int, text: str, operator: str | None = None) -> OperatorRequest:
         """Answer an open request, as `operator` (a person's name, recorded as who confirmed;

@@ -85,6 +85,8 @@ _STATIC = {
 }
 _STATES = CellRecords.states()
 _REPORT_FILE = re.compile(r"^[A-Za-z0-9_.-]{1,100}\.(png|json|md)$")
+RUNS_EVERY_S = 0.5
+"""The runs' summaries (removals, cell time) are read at most this often between run events."""
 KEEPALIVE_S = 10.0
 """An idle event stream sends a comment this often [s] (a proxy or a client sees it alive)."""
 
@@ -168,6 +170,8 @@ class ConsoleServer:
         self.live = live
         self.chat = chat
         self._parts: dict[str, Any] | None = None  # the parts view's last read
+        self._decisions: tuple[int, dict] | None = None
+        self._runs_cache: tuple[int, float, list] | None = None
         self.state = self._build_state(plan)
         self._closing = False
         self._uv: Any = None
@@ -279,7 +283,8 @@ class ConsoleServer:
             "review": lambda: None if rev is None else id(rev.pending()),
             "chat": lambda: None if chat is None else chat.token(),
             "frame": lambda: None if live is None else live.token()[0],
-            "current": lambda: None if live is None else live.token()[1] // 20,
+            # the current streams at 500 Hz: its view follows every 100 samples (5 Hz)
+            "current": lambda: None if live is None else live.token()[1] // 100,
             "report": self._report_token,
         }
         store = {"store"}
@@ -296,6 +301,31 @@ class ConsoleServer:
         }
         return state
 
+    def _step_decisions(self) -> dict[str, tuple[str, dict | None]]:
+        """Each step's safety decision (the policy's code) and confirmation, asked of the
+        policy again only after a step event (a confirmation, a withdrawal) came."""
+        key = self.state.fold.step_events
+        if self._decisions is None or self._decisions[0] != key:
+            out = {}
+            for st in self._steps:
+                decision = self.records.step_decision(st["id"])
+                conf = decision.confirmation or (
+                    self.records.confirmation(st["id"]) if st["hazards"] else None
+                )
+                out[st["id"]] = (decision.code.value, None if conf is None else conf.as_dict())
+            self._decisions = (key, out)
+        return self._decisions[1]
+
+    def _run_summaries(self) -> list[dict[str, Any]]:
+        """The runs' summaries, read again after a run event or `RUNS_EVERY_S` (their counts
+        and cell time move with every part)."""
+        key = self.state.fold.run_events
+        now = time.monotonic()
+        cached = self._runs_cache
+        if cached is None or cached[0] != key or now - cached[1] > RUNS_EVERY_S:
+            self._runs_cache = (key, now, self.records.run_summaries())
+        return self._runs_cache[2]
+
     def _report_token(self) -> tuple[tuple[str, float], ...]:
         """The report's files and their times: a change shows the new report and plots."""
         try:
@@ -310,11 +340,9 @@ class ConsoleServer:
         counts = self.records.step_counts()
         times = self.state.step_times()
         steps = []
+        decisions = self._step_decisions()
         for st in self._steps:
-            decision = self.records.step_decision(st["id"])
-            conf = decision.confirmation or (
-                self.records.confirmation(st["id"]) if st["hazards"] else None
-            )
+            decision, conf = decisions[st["id"]]
             t = times.get(st["id"])
             if t is not None and self.live is not None:
                 first = self.live.cell_of_wall(t["first_at"])
@@ -324,8 +352,8 @@ class ConsoleServer:
                 {
                     **st,
                     "counts": counts.get(st["id"], {}),
-                    "robot": decision.code.value,
-                    "confirmation": None if conf is None else conf.as_dict(),
+                    "robot": decision,
+                    "confirmation": conf,
                     "times": t,
                 }
             )
@@ -333,7 +361,7 @@ class ConsoleServer:
         for c in counts.values():
             for state, n in c.items():
                 totals[state] = totals.get(state, 0) + n
-        runs = self.records.run_summaries()
+        runs = self._run_summaries()
         ctl = self.control
         pending = None if self.review is None else self.review.pending()
         return {
@@ -484,7 +512,7 @@ class ConsoleServer:
         return self.live.trace(t0, t1)
 
     def _runs_view(self) -> dict[str, Any]:
-        runs = self.records.run_summaries()
+        runs = [dict(r) for r in self._run_summaries()]
         for r in runs:
             log = self.store_path.parent / f"run-{int(r['id'])}.mcap"
             r["log"] = log.name if log.exists() else None
@@ -608,7 +636,9 @@ class ConsoleServer:
         if self.control.stopped and action != "stop":
             raise _HttpError(409, f"the run was stopped; cannot {action}")
         getattr(self.control, action)()
-        return {"action": action, "control": self.state.value_of("status")["control"]}
+        ctl = self.control
+        state = "stopped" if ctl.stopped else "paused" if ctl.paused else "running"
+        return {"action": action, "control": {"attached": True, "state": state}}
 
     def _review(self) -> StepReview:
         if self.review is None:

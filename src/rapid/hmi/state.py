@@ -97,6 +97,8 @@ class _Fold:
     history: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     step_wall: dict[str, list[float]] = field(default_factory=dict)
     operator_actions: list[dict[str, Any]] = field(default_factory=list)
+    step_events: int = 0  # step.* events folded (confirmations, reviews): the steps' decisions
+    run_events: int = 0  # run.* events folded
 
 
 _OPERATOR_KINDS = ("detection.rejected", "part.added", "part.override", "step.approved",
@@ -292,6 +294,10 @@ class ConsoleState:
             if step is not None and kind.startswith("part.") and kind != "part.registered":
                 span = f.step_wall.setdefault(step, [e["ts"], e["ts"]])
                 span[0], span[1] = min(span[0], e["ts"]), max(span[1], e["ts"])
+        if kind.startswith("step."):
+            f.step_events += 1
+        elif kind.startswith("run."):
+            f.run_events += 1
         if kind in _OPERATOR_KINDS and (kind != "part.override" or e["actor"]):
             f.operator_actions.append(e)
         if kind == "part.attempt_started" and pid is not None:
