@@ -26,7 +26,7 @@ from rapid.errors import RapidError
 if TYPE_CHECKING:
     from rapid.hmi.server import ConsoleServer
 
-__all__ = ["build_app", "JsonH11Protocol"]
+__all__ = ["build_app", "JsonH11Protocol", "console_protocol"]
 
 _NO_STORE = {"Cache-Control": "no-store"}
 
@@ -50,6 +50,67 @@ class JsonH11Protocol(H11Protocol):
         except h11.LocalProtocolError:  # a response was under way already
             pass
         self.transport.close()
+
+
+def console_protocol(console: ConsoleServer, guard: Any) -> type[JsonH11Protocol]:
+    """The console's HTTP protocol: a plain `GET` of a main view on an idle keep-alive
+    connection is answered straight from the cache with one write, once `guard` (the same
+    `rapid.guard.Guard` the app's middleware applies) lets it pass; anything else (another
+    method or path, a query, a body, `Connection: close`, a refusal, a request split over
+    reads or pipelined) goes through h11 and the app as usual. With 200 pages polling, the
+    HTTP parser is most of the console's work: this path skips it for what they ask most."""
+    import h11
+
+    class ConsoleProtocol(JsonH11Protocol):
+        def data_received(self, data: bytes) -> None:
+            if not self._answered_from_cache(data):
+                super().data_received(data)
+
+        def _answered_from_cache(self, data: bytes) -> bool:
+            if not data.startswith(b"GET /api/") or not data.endswith(b"\r\n\r\n"):
+                return False
+            if data.count(b"\r\n\r\n") != 1 or len(data) > 8192:
+                return False
+            if self.cycle is not None and not self.cycle.response_complete:
+                return False
+            conn = self.conn
+            if conn.our_state is not h11.IDLE or conn.their_state is not h11.IDLE:
+                return False
+            if conn.trailing_data[0]:
+                return False  # h11 holds part of a request: it must see the rest
+            lines = data[:-4].decode("latin-1").split("\r\n")
+            request = lines[0].split(" ")
+            if len(request) != 3 or request[2] != "HTTP/1.1":
+                return False
+            name = _CACHED.get(request[1])
+            if name is None:
+                return False
+            headers = []
+            for line in lines[1:]:
+                key, sep, value = line.partition(":")
+                if not sep or not key or key != key.strip():
+                    return False
+                headers.append((key, value.strip()))
+                low = key.lower()
+                if low in ("content-length", "transfer-encoding", "upgrade", "expect"):
+                    return False
+                if low == "connection" and value.strip().lower() != "keep-alive":
+                    return False
+            if guard.check(headers, path=request[1]) is not None:
+                return False  # the app's middleware answers the refusal
+            body = console.state.bytes_of(name)
+            self._unset_keepalive_if_required()
+            self.transport.write(
+                b"HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncache-control: no-store"
+                b"\r\ncontent-length: %d\r\n\r\n%s" % (len(body), body)
+            )
+            self.server_state.total_requests += 1
+            self.timeout_keep_alive_task = self.loop.call_later(
+                self.timeout_keep_alive, self.timeout_keep_alive_handler
+            )
+            return True
+
+    return ConsoleProtocol
 
 
 def _json(data: Any, status: int = 200) -> Response:

@@ -192,17 +192,18 @@ class ConsoleServer:
     def _server(self):
         import uvicorn
 
-        from rapid.hmi.app import JsonH11Protocol, build_app
+        from rapid.hmi.app import build_app, console_protocol
 
+        guard = Guard(
+            self.host,
+            token=self.token,
+            same_origin=True,
+            query_token=True,
+            token_exempt=lambda path: not path.startswith("/api/"),
+        )
         app = GuardMiddleware(
             build_app(self),
-            Guard(
-                self.host,
-                token=self.token,
-                same_origin=True,
-                query_token=True,
-                token_exempt=lambda path: not path.startswith("/api/"),
-            ),
+            guard,
             max_body_bytes=MAX_BODY_BYTES,
             max_depth=MAX_JSON_DEPTH,
             require_json=True,
@@ -211,7 +212,7 @@ class ConsoleServer:
             app,
             log_level="warning",
             lifespan="off",
-            http=JsonH11Protocol,
+            http=console_protocol(self, guard),
             ws="none",
             timeout_graceful_shutdown=2,
             timeout_keep_alive=10,

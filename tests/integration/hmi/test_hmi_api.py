@@ -359,3 +359,28 @@ def test_an_answer_racing_a_stop_is_either_taken_or_refused(store_path):
         assert got["a"] == ("done" if accepted else "")
     # once stopped, nobody is asked
     assert op.request("anything else") == "" and op.pending() == []
+
+
+def test_cached_views_answer_pipelined_split_and_keep_alive_requests(console):
+    """The fast path for the main views (one write from the cache) and h11 agree on what a
+    client gets: requests pipelined in one write, one split over two writes, and several on one
+    keep-alive connection are each answered once, whole."""
+    host = f"Host: 127.0.0.1:{console.port}\r\n"
+    one = f"GET /api/status HTTP/1.1\r\n{host}\r\n".encode()
+    with socket.create_connection(("127.0.0.1", console.port), timeout=5) as s:
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # each send its own segment
+        s.sendall(one + f"GET /api/requests HTTP/1.1\r\n{host}\r\n".encode())  # pipelined
+        s.sendall(one[:10])  # a request split over two sends
+        s.sendall(one[10:])
+        s.sendall(one)  # and again on the same connection
+        reader = s.makefile("rb")
+        docs = []
+        for _ in range(4):  # each answer whole: status line, headers, Content-Length bytes
+            assert reader.readline().startswith(b"HTTP/1.1 200")
+            length = None
+            while (line := reader.readline()) not in (b"\r\n", b""):
+                name, _, value = line.partition(b":")
+                if name.strip().lower() == b"content-length":
+                    length = int(value)
+            docs.append(json.loads(reader.read(length)))
+    assert ["plan" in d for d in docs] == [True, False, True, True]  # status, requests, ...
