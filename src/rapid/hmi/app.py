@@ -82,7 +82,8 @@ def console_protocol(console: ConsoleServer, guard: Any) -> type[JsonH11Protocol
             request = lines[0].split(" ")
             if len(request) != 3 or request[2] != "HTTP/1.1":
                 return False
-            name = _CACHED.get(request[1])
+            path, _, query = request[1].partition("?")
+            name = _CACHED_QUERIES.get((path, query.encode())) if query else _CACHED.get(path)
             if name is None:
                 return False
             headers = []
@@ -96,7 +97,7 @@ def console_protocol(console: ConsoleServer, guard: Any) -> type[JsonH11Protocol
                     return False
                 if low == "connection" and value.strip().lower() != "keep-alive":
                     return False
-            if guard.check(headers, path=request[1]) is not None:
+            if guard.check(headers, path=path, query=query) is not None:
                 return False  # the app's middleware answers the refusal
             body = console.state.bytes_of(name)
             self._unset_keepalive_if_required()
@@ -292,6 +293,8 @@ def build_app(console: ConsoleServer) -> Starlette:
 _CACHED = {f"/api/{name}": name for name in
            ("status", "requests", "detections", "camera", "current", "review", "runs", "chat")}  # fmt: skip
 _CACHED["/api/parts"] = "parts"
+_CACHED["/api/events"] = "events"  # the latest DEFAULT_EVENTS
+_CACHED_QUERIES = {("/api/events", b"limit=100"): "events"}
 _HEADERS = [
     (b"content-type", b"application/json"),
     (b"cache-control", b"no-store"),
@@ -309,8 +312,11 @@ class CachedViews:
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
         if scope["type"] == "http" and scope["method"] in ("GET", "HEAD"):
-            name = _CACHED.get(scope["path"])
-            if name is not None and not scope.get("query_string"):
+            query = scope.get("query_string") or b""
+            name = _CACHED_QUERIES.get((scope["path"], query)) or (
+                None if query else _CACHED.get(scope["path"])
+            )
+            if name is not None:
                 body = self.console.state.bytes_of(name)
                 headers = [*_HEADERS, (b"content-length", str(len(body)).encode())]
                 await send({"type": "http.response.start", "status": 200, "headers": headers})

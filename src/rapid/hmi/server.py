@@ -85,6 +85,8 @@ _STATIC = {
 }
 _STATES = CellRecords.states()
 _REPORT_FILE = re.compile(r"^[A-Za-z0-9_.-]{1,100}\.(png|json|md)$")
+DEFAULT_EVENTS = 100
+"""Events `GET /api/events` answers without `limit`."""
 RUNS_EVERY_S = 0.5
 """The runs' summaries (removals, cell time) are read at most this often between run events."""
 KEEPALIVE_S = 10.0
@@ -299,6 +301,8 @@ class ConsoleServer:
             "current": (self._current_view, frozenset(store | {"current"})),
             "runs": (self._runs_view, frozenset(store | {"report"})),
             "chat": (self._chat_view, frozenset({"chat"})),
+            # `GET /api/events` (the latest 100, what a page loads first), ready to send
+            "events": (self._latest_events_view, frozenset(store)),
         }
         return state
 
@@ -420,6 +424,12 @@ class ConsoleServer:
                 }
                 for p in self._parts.values()
             ]
+        }
+
+    def _latest_events_view(self) -> dict[str, Any]:
+        return {
+            "events": self.state.latest_events(DEFAULT_EVENTS),
+            "last_seq": self.state.fold.last_seq,
         }
 
     def _requests_view(self) -> dict[str, Any]:
@@ -553,7 +563,7 @@ class ConsoleServer:
         return {"part": parts[part_id], **self.state.part_detail(part_id)}
 
     def events(self, query: dict[str, str]) -> dict[str, Any]:
-        limit = _int(query, "limit", 100, 1, 1000)
+        limit = _int(query, "limit", DEFAULT_EVENTS, 1, 1000)
         since = _int(query, "since", None, 0, 2**63 - 1)  # SQLite's INTEGER
         run = _int(query, "run", None, 0, 2**63 - 1)
         filters = {
