@@ -117,6 +117,7 @@ def test_the_map_shows_a_removal_within_a_second_coloured_by_who(browser, plain_
     assert [c["who"] for c in colours.values()] == ["robot", "robot_retry", "operator"]
     assert len({c["fill"] for c in colours.values()}) == 3
     assert texts(browser, "#parts tr[data-part='s02.screw03'] td.by") == ["operator"]
+    assert not browser.find_element(By.ID, "error").is_displayed()  # every pushed view rendered
     # click for its history
     browser.find_element(By.CSS_SELECTOR, "#cover-map circle[data-part='s02.screw02']").click()
     wait(browser, lambda d: "s02.screw02" in d.find_element(By.ID, "part-detail").text, "history")

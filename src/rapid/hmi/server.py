@@ -797,7 +797,8 @@ async def event_stream(console: ConsoleServer, since: int | None):
         while not console.closing:
             wake.clear()
             for name, data in state.changed_since(seen):
-                yield _sse(name, data)
+                if name != "events":  # the stream sends the log's new events itself, below
+                    yield _sse(name, data)
             new = state.events_after(last_seq, 500)
             if new:
                 last_seq = new[-1]["seq"]
