@@ -74,7 +74,8 @@ def screenshot(driver, element_id: str, name: str) -> None:
         img = img.resize((1100, round(img.height * 1100 / img.width)), Image.LANCZOS)
     out = Path(folder) / f"{name}.png"
     out.parent.mkdir(parents=True, exist_ok=True)
-    img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(out, optimize=True)
+    # a 256-colour palette (octree: small coloured marks keep their colour), optimised
+    img.quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(out, optimize=True)
 
 
 def click_map_at(driver, x_b: float, y_b: float) -> None:

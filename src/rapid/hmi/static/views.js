@@ -111,7 +111,7 @@ const Views = (() => {
           e.data && e.data.signature ? ` [${e.data.signature}]` : ""))),
         ...d.attempts.map((a) => {
           const b = K.el("button", { class: "show-attempt", dataset: { n: String(a.n) } },
-            `attempt ${a.n}: ${a.signature || "in progress"}`);
+            `attempt ${a.n}: ${a.signature || a.outcome || (a.ended_at ? "ended" : "in progress")}`);
           b.addEventListener("click", () => showAttempt(a.n));
           return b;
         }));
