@@ -125,6 +125,8 @@ class SocketNutRunner(NutRunner):
         self._wraps = 0
         self._next_seq: int | None = None
         self._last_t = -math.inf
+        self._motor_epoch: int | None = None
+        """The connection epoch the motor was started on (None: not commanded on)."""
 
     @property
     def endpoint(self) -> tuple[str, int]:
@@ -185,6 +187,7 @@ class SocketNutRunner(NutRunner):
 
     def _disconnect(self) -> None:
         self._halt.set()
+        self._motor_epoch = None
         try:
             if self._client.is_open:
                 self._client.request("STOP", retry=False)
@@ -212,11 +215,23 @@ class SocketNutRunner(NutRunner):
             except DeviceFault as exc:
                 raise DeviceFault(f"{exc}; call reset() once the cause is fixed") from None
             if self._client.epoch == epoch:
+                self._motor_epoch = epoch
                 return
         raise DeviceError("the nut-runner connection dropped twice while starting the motor")
 
     def _stop(self) -> None:
+        self._motor_epoch = None
         self._client.request("STOP")
+
+    def _check_motor_session(self) -> None:
+        """A connection re-opened while the motor was commanded on: the board stopped the motor
+        when the old one ended, so what follows is no run of the motor (its current would read as
+        a free or finished fastener). Raises `DeviceError` until `stop()`."""
+        if self._motor_epoch is not None and self._client.epoch != self._motor_epoch:
+            raise DeviceError(
+                f"the connection to the nut-runner at {self._client.host}:{self._client.port} "
+                "was lost while the motor ran; the board stopped the motor"
+            )
 
     def _reset(self) -> None:
         # `reset()` (the interface's capability): the protocol's fault-clear command `RESET`
@@ -245,7 +260,9 @@ class SocketNutRunner(NutRunner):
         return True
 
     def _status(self) -> NutRunnerStatus:
+        self._check_motor_session()
         f = self._client.request("STATUS").fields
+        self._check_motor_session()
         try:
             duty = float(f["duty"])
             current = float(f["i"])

@@ -148,6 +148,7 @@ def _demo(args) -> int:
 
 
 def register_bench(bench_sub: argparse._SubParsersAction) -> None:
+    _register_fault_bench(bench_sub)
     a = bench_sub.add_parser(
         "motion-audit",
         help="the demo's removal on the twin, every motion the arm executed checked for collisions",
@@ -234,3 +235,114 @@ def _bench_motion_audit(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(out, indent=2, default=float) + "\n")
         console.print(f"wrote {args.json}")
     return 0
+
+
+def _register_fault_bench(bench_sub: argparse._SubParsersAction) -> None:
+    from rapid.run.fault_bench import FAULT_KINDS
+
+    f = bench_sub.add_parser(
+        "faults",
+        help="the main job with each simulator fault injected at a seeded moment, then resumed",
+        description=(
+            "Runs the main job on the twin (sockets, simulated time) on a small plan: once "
+            "uninterrupted (the reference), then per trial with one fault (drop, delay, malformed "
+            "reply, stall, disconnect, encoder jump) injected into the gantry's or the "
+            "nut-runner's simulator at a seeded moment while that device moves. Checks that the "
+            "job stops the devices and pauses with one message naming the device, that nothing "
+            "moves after the fault, and that --resume ends in the reference's final part states "
+            "with no record lost and no part removed twice."
+        ),
+    )
+    f.add_argument("--trials", type=int, default=2, help="trials per fault kind (default 2)")
+    f.add_argument("--seed", type=int, default=0, help="seed of the fault moments (default 0)")
+    f.add_argument("--pack-seed", type=int, default=1, help="twin pack seed (default 1)")
+    f.add_argument("--parts", type=int, default=3, help="fasteners in the small plan (default 3)")
+    f.add_argument(
+        "--kinds",
+        default=",".join(FAULT_KINDS),
+        help=f"comma-separated fault kinds (default {','.join(FAULT_KINDS)})",
+    )
+    f.add_argument("--workers", type=int, default=1, help="trial processes (default 1)")
+    f.add_argument("--json", metavar="PATH", help="write the trials and the summary as JSON")
+    f.set_defaults(handler=_bench_faults)
+
+
+def _bench_faults(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from rapid.campaign.runner import Trial, run_campaign
+    from rapid.errors import ValidationError
+    from rapid.run.fault_bench import (
+        FAULT_KINDS,
+        REFERENCE,
+        FaultTrialConfig,
+        fault_trial,
+        plan_trials,
+        summarise,
+        trial_ok,
+    )
+
+    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+    unknown = [k for k in kinds if k not in FAULT_KINDS]
+    if unknown or not kinds:
+        raise ValidationError(
+            f"unknown fault kind(s) {unknown}; choose from {', '.join(FAULT_KINDS)}", "--kinds"
+        )
+    for name in ("trials", "parts", "workers"):
+        if getattr(args, name) < 1:
+            raise ValidationError(f"must be >= 1, got {getattr(args, name)}", f"--{name}")
+    console = Console()
+    t0 = time.perf_counter()
+    ref_cfg = FaultTrialConfig(REFERENCE, seed=args.pack_seed, parts=args.parts)
+    reference = fault_trial(ref_cfg)
+    if reference["exit_code"] != 0:
+        console.print(f"the reference run did not finish (exit {reference['exit_code']})")
+        return 1
+    configs = plan_trials(
+        reference, trials=args.trials, seed=args.seed, kinds=kinds, pack_seed=args.pack_seed,
+        parts=args.parts,
+    )  # fmt: skip
+    trials = [
+        Trial(f"{c.kind}/{c.device}/at={c.at_s:.3f}/{i}", fault_trial, c)
+        for i, c in enumerate(configs)
+    ]
+    campaign = run_campaign(trials, workers=args.workers, label="faults", console=console)
+    results = []
+    for rec in campaign.records:
+        if rec.ok:
+            results.append(rec.result)
+        else:
+            console.print(f"[red]trial {rec.key} failed:[/red] {rec.error.splitlines()[0]}")
+    rows = summarise(results, reference)
+    table = Table(
+        title=f"faults: {len(results)} trials, seed {args.seed}, pack seed {args.pack_seed}"
+    )
+    for col in ("fault", "devices", "injected", "paused, 1 message", "recovered", "records lost",
+                "repeated removals", "motion after fault"):  # fmt: skip
+        table.add_column(col)
+    for kind, row in rows.items():
+        devices = ", ".join(f"{d} {n}" for d, n in row["devices"].items())
+        table.add_row(kind, devices, *(str(row[k]) for k in (
+            "injected", "paused_one_message", "recovered", "records_lost", "repeated_removals",
+            "motion_after_fault")))  # fmt: skip
+    console.print(table)
+    for r in results:
+        ok = trial_ok(r, reference)
+        if not all(ok.values()):
+            bad = ", ".join(k for k, v in ok.items() if not v)
+            console.print(f"  {r['config']['kind']}/{r['config']['device']} at "
+                          f"{r['config']['at_s']} s: [red]{bad}[/red]; {r.get('paused_lines')}")  # fmt: skip
+    wall = time.perf_counter() - t0
+    console.print(f"wall {wall:.0f} s ({len(results) + 1} jobs with their resumes)")
+    if args.json:
+        Path(args.json).write_text(
+            json.dumps({"reference": reference, "trials": results, "summary": rows}, indent=2)
+            + "\n"
+        )
+        console.print(f"wrote {args.json}")
+    good = all(all(trial_ok(r, reference).values()) for r in results)
+    return 0 if good and len(results) == len(trials) else 1

@@ -10,14 +10,22 @@ plan is imported into the store (`--out/rapid.sqlite`) unless it holds it alread
 the cell is built (`rapid.run.cells`: the twin by default, the hardware when `devices.mode =
 "real"`), and the executor runs the steps. The report (`report.md`, `report.json`,
 `cover_map.png`) covers every run of the plan in the store, not just the last one.
+
+A device that fails during the run (a timeout, a dropped or malformed reply, a stall, an encoder
+fault, a lost connection; docs/protocols/faults.md) stops every moving device
+(`rapid.skills.device_guard`), the run is recorded `paused` with the fault, the job prints one
+line `paused: <device> at <endpoint> failed during <call>: <why>. ...` and exits with
+`EXIT_PAUSED`; `rapid run --resume` continues it once the cause is fixed.
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +33,17 @@ from rapid.cell.spec import CellSpec
 from rapid.errors import ConfigError, PlanError
 from rapid.plan.models import Plan
 
-__all__ = ["JobOptions", "demo_options", "run_job", "load_job_plan", "check_plan_for_cell"]
+__all__ = [
+    "JobOptions",
+    "demo_options",
+    "run_job",
+    "load_job_plan",
+    "check_plan_for_cell",
+    "EXIT_PAUSED",
+]
+
+EXIT_PAUSED = 3
+"""The job's exit code when a device fault paused it (continue with `--resume`)."""
 
 STRATEGIES = ("taught", "vision", "servo", "servo_retry")
 DEMO_STEPS = ("s01", "s02")
@@ -42,7 +60,8 @@ class JobOptions:
     whole job and move nothing; console_port: serve the operator's console; bridge_port: serve the
     job's topics and run control over rosbridge (`rapid.bridge`); record: write the run's MCAP log
     (`rapid.logs`: joint states, current, frames, events) beside the store; interactive: ask the
-    operator on the terminal; max_parts: at most N parts per step.
+    operator on the terminal; max_parts: at most N parts per step; on_cell: called with the
+    built cell before the run starts (a fault campaign arms its injector there; not a flag).
     """
 
     out_dir: Path = Path("out/run")
@@ -61,6 +80,7 @@ class JobOptions:
     max_parts: int | None = None
     progress: bool = True
     title: str = "run"
+    on_cell: Callable[[Any], None] | None = None
 
 
 def demo_options(out_dir: Path = Path("out/demo"), **kwargs) -> JobOptions:
@@ -217,10 +237,15 @@ def _operator(opts: JobOptions, spec: CellSpec):
 def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
     from rapid.run.cells import build_cell
     from rapid.run.report import write_report
+    from rapid.skills.device_guard import DeviceGuard
     from rapid.skills.executor import Executor
     from rapid.skills.session import CellSession
 
     cell = build_cell(spec, store.export_plan(pid), seed=opts.seed, removed=removed)
+    session = CellSession(spec, store, cell, operator=None, plan_id=pid, owns_store=True)
+    DeviceGuard.install(cell, stopped=lambda: session.control.stopped)
+    if opts.on_cell is not None:
+        opts.on_cell(cell)
     recorder = None
     if opts.record:
         import importlib.util
@@ -231,8 +256,7 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
             from rapid.logs import RunRecorder
 
             recorder = RunRecorder.attach(cell)
-    operator = _operator(opts, spec)
-    session = CellSession(spec, store, cell, operator=operator, plan_id=pid, owns_store=True)
+    operator = session.operator = _operator(opts, spec)
     console = None
     if opts.console_port is not None:
         from rapid.hmi import ConsoleServer
@@ -297,6 +321,14 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
         f"3. report: {opts.out_dir / 'report.md'}, {opts.out_dir / 'report.json'}; wall "
         f"{time.perf_counter() - wall0:.0f} s"
     )
+    if run_report.status == "paused" and run_report.fault is not None:
+        con.print(
+            f"paused: {run_report.fault['message']}. Fix the cause, then continue with: rapid "
+            f"{'demo' if opts.title == 'demo' else 'run'} --resume --out {opts.out_dir}",
+            markup=False,
+            highlight=False,
+        )
+        return EXIT_PAUSED
     # with --max-parts the rest of the steps is left on purpose
     finished = run_report.status == "completed" and (opts.max_parts is not None or not job.left)
     return 0 if finished else 1

@@ -13,6 +13,11 @@ Resuming: `run()` first recovers the store (`Store.recover_interrupted`: an atte
 back to pending, a run left running becomes interrupted), then skips every part already removed, so
 a confirmed removal is never attempted again and no record is lost. Pause / resume / stop go
 through `session.control` (the progress bar shows the state).
+
+A device fault (`rapid.skills.device_guard`, installed by the main job): the guard has stopped the
+moving devices; the part in progress goes back to pending, and the run is recorded `paused` with
+the fault (`run.paused` event: device, endpoint, call, message); `report.fault` holds it. A later
+run (`rapid run --resume`) closes the paused run (`interrupted`) and continues the plan.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from dataclasses import dataclass, field
 
 from rapid.plan.models import Actor
 from rapid.skills.control import StopRequested
+from rapid.skills.device_guard import DeviceFaultStop
 from rapid.skills.removal import ProgressEvent, RemovalProgress
 from rapid.skills.results import RemovalOutcome, Strategy
 from rapid.skills.safety import SafetyRefused
@@ -51,11 +57,14 @@ class ExecutionReport:
     recovered: list[str] = field(default_factory=list)
     sim_time_s: float = 0.0
     scan: dict | None = None
+    fault: dict | None = None
+    """The device fault that paused the run (`FaultRecord.as_dict`), None when none did."""
 
     def as_dict(self) -> dict:
         return {
             "run_id": self.run_id,
             "status": self.status,
+            "fault": self.fault,
             "sim_time_s": round(self.sim_time_s, 2),
             "recovered_after_crash": self.recovered,
             "scan": self.scan,
@@ -109,6 +118,9 @@ class Executor:
                 if report.steps[-1].status == "declined":
                     status = "stopped"
                     break
+        except DeviceFaultStop as exc:
+            status = "paused"
+            report.fault = exc.fault.as_dict()
         except StopRequested:
             status = "stopped"
         except SafetyRefused:
@@ -117,9 +129,14 @@ class Executor:
         finally:
             report.sim_time_s = s.cell.clock.now() - t0
             report.status = status
-            store.end_run(run_id, status, actor="executor",
-                          data={"sim_time_s": round(report.sim_time_s, 2)},
-                          sim_time_s=report.sim_time_s)  # fmt: skip
+            data = {"sim_time_s": round(report.sim_time_s, 2)}
+            if status == "paused":  # open until a resumed job closes it
+                store.set_run_status(run_id, "paused", actor="executor",
+                                     data={**data, "fault": report.fault},
+                                     sim_time_s=report.sim_time_s)  # fmt: skip
+            else:
+                store.end_run(run_id, status, actor="executor", data=data,
+                              sim_time_s=report.sim_time_s)  # fmt: skip
         return report
 
     # ---- one step -----------------------------------------------------------------------------

@@ -10,6 +10,13 @@ A `FaultPlan` holds one-shot (or n-shot) faults; the simulators consume them as 
   the controller latches `STALL`; nut-runner: the motor jams, current rises to the stall current).
 - `encoder`: the gantry's encoder signal is lost (after `after_m` more metres of the next move, or
   at once when idle); the controller stops and latches `ENCODER`.
+- `jump`: the gantry's encoder reading jumps by `jump_m` (default 50 mm) without the carriage
+  moving (a glitch on the encoder line), at the next command while a move runs or the next `MOVE`;
+  the drive's following-error check stops the axis at once and latches `ENCODER`.
+
+A stall armed while a move runs applies to that move (the carriage stops following `after_m`
+later), else to the next one. A disconnect (a cable pull) is no plan entry: `server.drop_all()`
+closes every connection at once (docs/protocols/faults.md lists every fault and what the job does).
 
 `command` restricts a protocol fault to one command word (e.g. `"STATUS"`); None matches any.
 A plan is thread-safe and can be armed while a simulator runs (`server.faults.add(...)`).
@@ -17,6 +24,7 @@ A plan is thread-safe and can be armed while a simulator runs (`server.faults.ad
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -33,6 +41,7 @@ class FaultKind(StrEnum):
     MALFORMED = "malformed"
     STALL = "stall"
     ENCODER = "encoder"
+    JUMP = "jump"
 
 
 PROTOCOL_FAULTS = (FaultKind.DROP, FaultKind.DELAY, FaultKind.MALFORMED)
@@ -45,6 +54,7 @@ class Fault:
     count: int = 1
     delay_s: float = 0.0
     after_m: float = 0.0
+    jump_m: float = 0.05
 
     def __post_init__(self) -> None:
         try:
@@ -54,8 +64,16 @@ class Fault:
             raise ValidationError(f"unknown fault {self.kind!r} (one of {kinds})", "kind") from None
         if self.count < 1:
             raise ValidationError(f"count must be >= 1, got {self.count}", "count")
+        for name in ("delay_s", "after_m", "jump_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValidationError(f"must be a number, got {value!r}", name)
+            if not math.isfinite(value):
+                raise ValidationError(f"must be finite, got {value!r}", name)
         if self.delay_s < 0 or self.after_m < 0:
             raise ValidationError("delay_s and after_m must be >= 0", "delay_s")
+        if self.jump_m == 0:
+            raise ValidationError("must not be 0 (an encoder jump moves the reading)", "jump_m")
         if self.command is not None:
             self.command = self.command.upper()
 
@@ -109,7 +127,8 @@ class FaultPlan:
 
 def parse_fault(text: str) -> Fault:
     """`KIND[@COMMAND][xCOUNT][:VALUE]`, e.g. `drop@STATUS`, `delay@PING:0.5`, `stall:0.2`,
-    `malformed x3`. VALUE is `delay_s` for `delay`, `after_m` for `stall`/`encoder`."""
+    `malformed x3`, `jump:0.02`. VALUE is `delay_s` for `delay`, `jump_m` for `jump`, `after_m`
+    for `stall`/`encoder`."""
     spec = text.replace(" ", "")
     value = None
     if ":" in spec:
@@ -126,5 +145,5 @@ def parse_fault(text: str) -> Fault:
     kind, _, command = spec.partition("@")
     kw: dict = {"count": count}
     if value is not None:
-        kw["delay_s" if kind == "delay" else "after_m"] = value
+        kw[{"delay": "delay_s", "jump": "jump_m"}.get(kind, "after_m")] = value
     return Fault(kind, command or None, **kw)  # type: ignore[arg-type]

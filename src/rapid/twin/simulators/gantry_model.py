@@ -43,6 +43,7 @@ class GantryAxis:
         self.stall_after_m: float | None = None
         self.encoder_after_m: float | None = None
         self._encoder_p: float | None = None  # last valid reading after an encoder fault
+        self._encoder_offset = 0.0  # a jump of the reading (a glitch), until `reset()`
         self._latch_at_rest: str | None = None  # a fault latched once a braking stop ends
         self._t = clock()
 
@@ -53,7 +54,7 @@ class GantryAxis:
 
     def encoder_m(self) -> float:
         """The encoder reading [m], quantised to its resolution."""
-        p = self._encoder_p if self._encoder_p is not None else self.p
+        p = (self._encoder_p if self._encoder_p is not None else self.p) + self._encoder_offset
         return round(p / self.resolution_m) * self.resolution_m
 
     # ---- commands ------------------------------------------------------------------------------
@@ -89,11 +90,19 @@ class GantryAxis:
         self.target = self.p
         self.fault = fault
 
+    def jump(self, delta_m: float) -> None:
+        """The encoder reading jumps by `delta_m` while the carriage stays where it is: the
+        position loop sees a following error beyond any profile, stops the drive at once and
+        latches `ENCODER` (the reading stays off until `reset()`)."""
+        self._encoder_offset += delta_m
+        self.halt("ENCODER")
+
     def reset(self) -> None:
         self.advance()
         self.fault = None
         self._latch_at_rest = None
         self._encoder_p = None
+        self._encoder_offset = 0.0
         self.stall_after_m = None
         self.encoder_after_m = None
 

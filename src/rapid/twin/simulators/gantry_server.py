@@ -134,10 +134,14 @@ class GantrySimServer(LineServer):
     def _physical_faults(self, cmd: str) -> None:
         ax = self.axis
         motion = cmd in ("MOVE", "HOME")
-        if motion and ax.fault is None:
+        if (motion or ax.moving) and ax.fault is None:
+            # the move in progress (any command while it runs) or the one just commanded
             stall = self.faults.take((FaultKind.STALL,), cmd)
             if stall is not None:
                 ax.stall_after_m = max(stall.after_m, 1e-6)
+            jump = self.faults.take((FaultKind.JUMP,), cmd)
+            if jump is not None:
+                ax.jump(jump.jump_m)
         enc = self.faults.take(
             (FaultKind.ENCODER,), cmd, when=lambda f: f.after_m == 0 or motion or ax.moving
         )
