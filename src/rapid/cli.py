@@ -3,19 +3,24 @@
 Each package contributes its commands through a small `register(subparsers)` function in its own
 `cli.py` (heavy imports stay inside the handlers so `rapid --help` is instant). Benchmarks hang under
 `rapid bench` through `register_bench(bench_subparsers)`. A handler returns an exit code.
+
+Numbers on the command line are finite: every option declared `type=float` is read by
+`finite_float` (`nan`, `inf` refused by argparse with a one-line usage error), whichever module
+declared it.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 from collections.abc import Sequence
 
 from rapid import __version__
 from rapid.errors import RapidError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "finite_float"]
 
 # Modules with `register(subparsers)`; add yours here.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -45,6 +50,26 @@ BENCH_MODULES: tuple[str, ...] = (
 )
 
 
+def finite_float(text: str) -> float:
+    """An option's number: a finite float (argparse reports anything else in one line)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a finite number")
+    return value
+
+
+def _finite_floats(parser: argparse.ArgumentParser) -> None:
+    for action in parser._actions:
+        if action.type is float:
+            action.type = finite_float
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in dict.fromkeys(action.choices.values()):
+                _finite_floats(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rapid",
@@ -60,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
         bench_sub.required = True
         for name in BENCH_MODULES:
             importlib.import_module(name).register_bench(bench_sub)
+    _finite_floats(parser)
     return parser
 
 

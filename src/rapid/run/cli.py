@@ -12,6 +12,8 @@ __all__ = ["register", "register_bench"]
 DEFAULT_RUN_DIR = "out/run"
 DEFAULT_DEMO_DIR = "out/demo"
 STRATEGIES = ["taught", "vision", "servo", "servo_retry"]
+MAX_SEED = 2**32 - 1
+"""The twin pack's seed is a 32-bit unsigned integer (the random generators' seed words)."""
 
 
 def _common(p: argparse.ArgumentParser, out_default: str) -> None:
@@ -99,6 +101,8 @@ def _check_console(args) -> None:
             raise ConfigError(f"--{name} PORT must be in [0, 65535], got {port}")
     if args.max_parts is not None and args.max_parts < 1:
         raise ConfigError(f"--max-parts must be at least 1, got {args.max_parts}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ConfigError(f"--seed must be in [0, {MAX_SEED}], got {args.seed}")
 
 
 def _run(args) -> int:
