@@ -28,7 +28,7 @@ def test_parse_fault_reads_a_jump_and_refuses_non_finite_values():
     f = parse_fault("jump:0.02")
     assert f.kind is FaultKind.JUMP and f.jump_m == pytest.approx(0.02)
     assert parse_fault("jump").jump_m == pytest.approx(0.05)
-    for text in ("delay:nan", "stall:inf", "jump:0"):
+    for text in ("delay:nan", "stall:inf", "jump:0", "delay:1e308", "jump:-1e9", "dropx9999999"):
         with pytest.raises(ValidationError):
             parse_fault(text)
 

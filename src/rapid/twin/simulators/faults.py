@@ -45,6 +45,11 @@ class FaultKind(StrEnum):
 
 
 PROTOCOL_FAULTS = (FaultKind.DROP, FaultKind.DELAY, FaultKind.MALFORMED)
+MAX_DELAY_S = 600.0
+"""The longest reply delay a fault holds [s] (a thread waits it out)."""
+MAX_DISTANCE_M = 100.0
+"""The largest `after_m` / `jump_m` [m]."""
+MAX_COUNT = 1_000_000
 
 
 @dataclass
@@ -72,6 +77,13 @@ class Fault:
                 raise ValidationError(f"must be finite, got {value!r}", name)
         if self.delay_s < 0 or self.after_m < 0:
             raise ValidationError("delay_s and after_m must be >= 0", "delay_s")
+        for name, hi in (("delay_s", MAX_DELAY_S), ("after_m", MAX_DISTANCE_M)):
+            if getattr(self, name) > hi:
+                raise ValidationError(f"must be at most {hi:g}, got {getattr(self, name)!r}", name)
+        if abs(self.jump_m) > MAX_DISTANCE_M:
+            raise ValidationError(f"must be within +-{MAX_DISTANCE_M:g} m", "jump_m")
+        if self.count > MAX_COUNT:
+            raise ValidationError(f"must be at most {MAX_COUNT}, got {self.count}", "count")
         if self.jump_m == 0:
             raise ValidationError("must not be 0 (an encoder jump moves the reading)", "jump_m")
         if self.command is not None:
