@@ -198,13 +198,19 @@ def test_leaving_the_block_stops_motion(fast_spec, gantry_sim):
     host, port = gantry_sim.address
     with pytest.raises(RuntimeError), SocketGantry(fast_spec, Endpoint(host=host, port=port)) as g:
         g.move_to(2.0, speed_m_s=0.5, wait=False)
-        time.sleep(0.1)
+        deadline = time.monotonic() + 5
+        while gantry_sim.true_position_m < 0.55:  # under way
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
         raise RuntimeError("operator abort")
-    time.sleep(0.15)
+    deadline = time.monotonic() + 5
+    while gantry_sim.axis.moving:  # it brakes to rest
+        assert time.monotonic() < deadline, "the axis never stopped"
+        time.sleep(0.005)
     p = gantry_sim.true_position_m
     time.sleep(0.1)
     assert gantry_sim.true_position_m == pytest.approx(p)  # standing still
-    assert p < 1.0
+    assert p < 1.9  # stopped short of the target
     assert not g.is_connected
 
 

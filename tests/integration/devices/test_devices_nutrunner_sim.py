@@ -42,7 +42,12 @@ def test_removing_a_fastener_gives_the_physical_current_profile(nutrunner, nr_si
     nutrunner.run(Direction.loosen(), duty=duty)
     assert wait_for(lambda: fastener.removed, 3.0)
     t_out = time.monotonic()
-    time.sleep(0.15)  # free spin once it is out
+
+    def free_spin_seen() -> bool:  # 0.15 s of free spin once it is out, in the buffer
+        tr = nutrunner.current(since_s=t_out)
+        return len(tr) > 0 and tr.t_s[-1] - t_out >= 0.15
+
+    assert wait_for(free_spin_seen, 3.0)
     nutrunner.stop()
     trace = nutrunner.current(since_s=t0 - 0.05)
     assert len(trace) > 100 and nutrunner.lost_samples == 0
@@ -98,7 +103,7 @@ def test_seized_fastener_stalls_and_latches_until_reset(nutrunner, nr_sim):
 
 def test_injected_motor_stall_is_detected(nutrunner, nr_sim):
     nutrunner.run("cw", rpm=400)
-    time.sleep(0.05)
+    assert wait_for(lambda: nr_sim.running, 2.0)
     nr_sim.faults.add("stall")
     assert wait_for(lambda: nutrunner.status().fault == "STALL", 2.0)
     assert not nr_sim.running
@@ -106,8 +111,11 @@ def test_injected_motor_stall_is_detected(nutrunner, nr_sim):
 
 def test_free_spin_draws_the_no_load_current(nutrunner, nr_sim):
     nutrunner.run("ccw", duty=1.0)
-    time.sleep(0.25)
-    trace = nutrunner.current(since_s=time.monotonic() - 0.1)
+    max_rpm = nr_sim.spec.tool.max_rpm
+    assert wait_for(lambda: nr_sim.model.rpm >= 0.98 * max_rpm, 3.0)  # spun up
+    since = time.monotonic()
+    assert wait_for(lambda: len(nutrunner.current(since_s=since)) >= 50, 3.0)
+    trace = nutrunner.current(since_s=since)
     assert np.median(trace.current_a) == pytest.approx(
         nr_sim.model.params.no_load_current_a, abs=0.2
     )
@@ -156,7 +164,11 @@ def test_dropped_connection_while_running_stops_the_motor(nutrunner, nr_sim):
     nutrunner.run("ccw", duty=0.4)
     nr_sim.drop_all()
     assert wait_for(lambda: not nr_sim.running, 0.5)
-    assert not nutrunner.status().running  # the driver reconnects; the board reports it stopped
+    # the driver reconnects, and says the motor's run ended under it (never a quiet "stopped")
+    with pytest.raises(DeviceError, match="lost while the motor ran"):
+        nutrunner.status()
+    nutrunner.stop()
+    assert not nutrunner.status().running  # the board reports it stopped
 
 
 def test_delayed_reply_times_out_and_the_motor_stops(nutrunner, nr_sim):
@@ -168,6 +180,9 @@ def test_delayed_reply_times_out_and_the_motor_stops(nutrunner, nr_sim):
     assert time.monotonic() - t0 < TIMEOUT_S + 0.15
     # the driver dropped the connection, so the board stopped the motor
     assert wait_for(lambda: not nr_sim.running, 0.5)
+    with pytest.raises(DeviceError, match="lost while the motor ran"):
+        nutrunner.status()
+    nutrunner.stop()
     assert not nutrunner.status().running
 
 
@@ -177,13 +192,16 @@ def test_malformed_reply_is_a_protocol_error_and_stops_the_motor(nutrunner, nr_s
     with pytest.raises(ProtocolError):
         nutrunner.status()
     assert wait_for(lambda: not nr_sim.running, 0.5)
+    with pytest.raises(DeviceError, match="lost while the motor ran"):
+        nutrunner.status()
+    nutrunner.stop()
     assert nutrunner.status().fault is None
 
 
 def test_malformed_datagram_is_counted_and_the_stream_goes_on(nutrunner, nr_sim):
     assert wait_for(lambda: len(nutrunner.current()) > 0, 1.0)
     nr_sim.faults.add("malformed", "UDP", count=3)
-    time.sleep(0.15)
+    assert wait_for(lambda: nutrunner.malformed_datagrams >= 3, 2.0)
     since = time.monotonic()
     assert wait_for(lambda: len(nutrunner.current(since_s=since)) > 20, 1.0)
     assert nutrunner.malformed_datagrams == 3

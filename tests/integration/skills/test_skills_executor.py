@@ -59,7 +59,12 @@ def test_pause_blocks_resume_continues_stop_ends(twin_session):
     th = threading.Thread(target=lambda: out.setdefault("rep", ex.run()))
     th.start()
     try:
-        time.sleep(0.5)
+        deadline = time.monotonic() + 30
+        while s.run_id is None:  # the run has started: its first checkpoint holds it
+            assert time.monotonic() < deadline, "the run never started"
+            time.sleep(0.01)
+        th.join(0.3)
+        assert th.is_alive()  # blocked, not finished
         assert _attempts(s) == []  # paused before the first part: nothing attempted
         assert s.robot_state().paused
         s.resume()

@@ -104,7 +104,8 @@ def test_real_driver_runs_a_fastener_out_through_the_firmware(board, driver):
     assert board.hw.motor_on() and board.hw.pins[29] == 1
     assert board.hw.pwm_u16[28] == int(0.6 * 65535)
     assert wait_for(lambda: fastener.removed, 3.0)
-    time.sleep(0.1)
+    # the free-spin current once the rotor has run up (the board's latest sample)
+    assert wait_for(lambda: abs(driver.status().current_a - 1.2) <= 0.3, 3.0)
     status = driver.status()
     assert status.running and status.current_a == pytest.approx(1.2, abs=0.3)
     driver.stop()
