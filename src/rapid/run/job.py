@@ -327,6 +327,7 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
             f"{'demo' if opts.title == 'demo' else 'run'} --resume --out {opts.out_dir}",
             markup=False,
             highlight=False,
+            soft_wrap=True,  # one line, whatever the terminal's width (grep finds it whole)
         )
         return EXIT_PAUSED
     # with --max-parts the rest of the steps is left on purpose
