@@ -99,7 +99,8 @@ class _Guarded:
     def __getattr__(self, name: str) -> Any:
         if name == "inner" or name.startswith("__"):
             raise AttributeError(name)
-        value = getattr(self.inner, name)
+        # a property may talk to the device too (the gantry's `position_m` asks for STATUS)
+        value = self._guard._wrap_call(self, name, lambda: getattr(self.inner, name))()
         if name.startswith("_") or not callable(value):
             return value
         return self._guard._wrap_call(self, name, value)

@@ -112,3 +112,12 @@ def test_device_guard_lets_refusals_pass_without_tripping(gantry, nutrunner):
     assert not guard.tripped
     with pytest.raises(ValueError, match="already guarded"):
         DeviceGuard.install(cell)
+
+
+def test_a_property_that_talks_to_the_device_trips_the_guard_too(gantry, gantry_sim, nutrunner):
+    cell = _cell(gantry, nutrunner)
+    guard = DeviceGuard.install(cell)
+    gantry_sim.faults.add("malformed", "STATUS")
+    with pytest.raises(DeviceFaultStop, match="gantry at"):
+        cell.gantry.position_m  # noqa: B018 - the property asks the controller for STATUS
+    assert guard.fault is not None and guard.fault.call == "position_m"
