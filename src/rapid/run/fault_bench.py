@@ -119,7 +119,6 @@ class FaultInjector:
         self._cell = cell
         self.gantry_sim = cell.extras["gantry_sim"]
         self.nut_sim = cell.extras["nutrunner_sim"]
-        self.gantry_driver = cell.extras["gantry"]
         world = cell.extras["world"]
         guard = cell.extras["device_guard"]
         guard.on_trip.append(self._on_trip)

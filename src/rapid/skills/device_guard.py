@@ -126,7 +126,7 @@ class DeviceGuard:
         self.on_trip: list[Callable[[FaultRecord], None]] = []
         """Called once the devices are stopped, with the fault (errors swallowed)."""
         self._lock = threading.Lock()
-        self._raw: list[Any] = []  # the wrapped devices, in halt order
+        self._raw: list[Any] = []  # the wrapped devices, in halt order (once installed)
 
     @property
     def tripped(self) -> bool:
@@ -152,14 +152,16 @@ class DeviceGuard:
             cell.nutrunner = guard._wrap(cell.nutrunner, "nut-runner")
         if cell.arm is not None:
             cell.arm = guard._wrap(cell.arm, "arm")
-        # halt order: the tool first (a spinning socket), then the arm, whose stop stops the gantry
-        guard._raw.sort(key=lambda d: {"nut-runner": 0, "arm": 1}.get(getattr(d, "name", ""), 2))
+        # halt order: the tool first (a spinning socket), then the arm (its stop stops the gantry
+        # it drives), then the gantry on its own
+        order = {"nut-runner": 0, "arm": 1, "gantry": 2}
+        guard._raw = [d for _, d in sorted(guard._raw, key=lambda rd: order[rd[0]])]
         cell.extras["device_guard"] = guard
         return guard
 
-    def _wrap(self, device: Any, fallback_name: str) -> _Guarded:
-        self._raw.append(device)
-        return _Guarded(device, self, str(getattr(device, "name", fallback_name)))
+    def _wrap(self, device: Any, role: str) -> _Guarded:
+        self._raw.append((role, device))
+        return _Guarded(device, self, str(getattr(device, "name", role)))
 
     # ---- the trip -----------------------------------------------------------------------------
     def _wrap_call(self, proxy: _Guarded, name: str, fn):
