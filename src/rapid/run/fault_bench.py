@@ -239,8 +239,8 @@ def _job(out: Path, plan_path: Path, cfg: FaultTrialConfig, resume: bool, on_cel
         title="faults",
         on_cell=on_cell,
     )
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
+    buf = io.StringIO()  # what the operator would see, thread tracebacks included
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
         code = run_job(opts)
     return code, buf.getvalue()
 
