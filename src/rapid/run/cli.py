@@ -273,6 +273,7 @@ def _register_fault_bench(bench_sub: argparse._SubParsersAction) -> None:
 
 def _bench_faults(args: argparse.Namespace) -> int:
     import json
+    import sys
     import time
 
     from rich.console import Console
@@ -299,7 +300,8 @@ def _bench_faults(args: argparse.Namespace) -> int:
     for name in ("trials", "parts", "workers"):
         if getattr(args, name) < 1:
             raise ValidationError(f"must be >= 1, got {getattr(args, name)}", f"--{name}")
-    console = Console()
+    # bound to this stdout: a trial captures what its job prints by swapping sys.stdout
+    console = Console(file=sys.stdout)
     t0 = time.perf_counter()
     ref_cfg = FaultTrialConfig(REFERENCE, seed=args.pack_seed, parts=args.parts)
     reference = fault_trial(ref_cfg)
