@@ -89,6 +89,9 @@ class SocketGantry(Gantry):
         )
         self._moving = False  # a move this driver commanded may be running
         self._expected_end: float | None = None  # clock time its planned profile ends
+        self._target_m: float | None = None
+        """Where the move this driver commanded goes (None: none, or this driver stopped it):
+        `wait_until_idle` checks the carriage got there."""
         self._halt = threading.Event()
         self._heart: threading.Thread | None = None
 
@@ -164,6 +167,7 @@ class SocketGantry(Gantry):
             position_m - start.position_m, speed_m_s, self.spec.gantry.max_accel_m_s2
         )
         self._moving = True
+        self._target_m = position_m
         self._client.request(f"MOVE {position_m * 1000.0:.3f} {speed_m_s * 1000.0:.3f}")
         self._expected_end = self.clock.now() + t
         if wait:
@@ -174,12 +178,14 @@ class SocketGantry(Gantry):
         v = self.spec.gantry.max_speed_m_s * self.spec.safety.speed_scale
         t = trapezoid_time_s(start.position_m, v, self.spec.gantry.max_accel_m_s2)
         self._moving = True
+        self._target_m = 0.0
         self._client.request("HOME")
         self._expected_end = self.clock.now() + t
         if wait:
             self._wait(t + self.spec.devices.timeout_s, target_m=0.0)
 
     def _stop(self) -> None:
+        self._target_m = None  # stopped on purpose: short of the target is no surprise
         self._client.request("STOP")
 
     def reset(self) -> None:
@@ -214,7 +220,9 @@ class SocketGantry(Gantry):
                 )
                 + self.spec.devices.timeout_s
             )
-        return self._wait(timeout_s, target_m=None)
+        # the move this driver commanded must have arrived: a controller that stopped it on its
+        # own (its connection closed mid-move, a watchdog) leaves the carriage short
+        return self._wait(timeout_s, target_m=self._target_m)
 
     def _wait(self, timeout_s: float, target_m: float | None) -> GantryStatus:
         clock = self.clock
@@ -229,10 +237,12 @@ class SocketGantry(Gantry):
                 )
             if not status.moving:
                 tol = self.spec.gantry.encoder_resolution_m + 1e-9
+                self._target_m = None  # the move is over, whichever way it ended
                 if target_m is not None and abs(status.position_m - target_m) > tol:
                     raise DeviceError(
                         f"gantry stopped at {status.position_m:.3f} m before reaching "
-                        f"{target_m:.3f} m (stopped by another command?)"
+                        f"{target_m:.3f} m (the controller stopped it: a lost connection, its watchdog "
+                        "or another command)"
                     )
                 return status
             now = clock.now()

@@ -164,9 +164,13 @@ class Executor:
             others = [p for p in todo if not p.part.is_fastener]
             if self.scan and self.strategy != Strategy.TAUGHT:
                 # a pose from the template (even one the template calls "vision") is nominal:
-                # scan unless every fastener was registered by a scan of this store
+                # scan unless every fastener was registered by a scan of this store, or a scan
+                # of this store already looked for it and finished (a resumed job does not
+                # scan again what the interrupted one scanned: it would see another pack)
                 scanned = {e.part_id for e in store.events(plan_id=s.plan_id, kind="part.registered")
                            if e.actor == "scan"}  # fmt: skip
+                for e in store.events(plan_id=s.plan_id, kind="skill.scan.done"):
+                    scanned.update(e.data.get("parts", ()))
                 need = [p for p in fasteners if p.id not in scanned]
                 if need:
                     res = s.scan(step=st.id, parts=[p.id for p in fasteners])

@@ -121,9 +121,11 @@ def scan(
                             detection_id=det_of.get(m.object_id), plan_id=plan_id, run_id=run,
                             actor="scan")  # fmt: skip
         registered.append(m.part_id)
+    # `parts`: the fasteners this scan looked for (a resumed job does not scan them again)
     store.append_event("skill.scan.done", {"detector": name, "views": res.views,
                        "registered": len(registered), "missed": reg.missed,
-                       "offset_m": [float(v) for v in reg.offset_m]},
+                       "offset_m": [float(v) for v in reg.offset_m],
+                       "step": step, "parts": [p.id for p in parts]},
                        plan_id=plan_id, run_id=run, actor="scan")  # fmt: skip
     return ScanResult(
         detections=len(det_ids),

@@ -121,3 +121,21 @@ def test_a_property_that_talks_to_the_device_trips_the_guard_too(gantry, gantry_
     with pytest.raises(DeviceFaultStop, match="gantry at"):
         cell.gantry.position_m  # noqa: B018 - the property asks the controller for STATUS
     assert guard.fault is not None and guard.fault.call == "position_m"
+
+
+def test_a_move_cut_short_by_a_disconnect_is_an_error_of_wait_until_idle(gantry, gantry_sim):
+    gantry.move_to(1.8, speed_m_s=0.5, wait=False)
+    _until(lambda: gantry_sim.true_position_m > 0.55)
+    gantry_sim.drop_all()  # a cable pull: the controller brakes the move of the closed connection
+    with pytest.raises(DeviceError, match="before reaching 1.800 m"):
+        gantry.wait_until_idle()  # the driver reconnects, and says the move did not arrive
+    assert gantry_sim.true_position_m < 1.7
+    gantry.move_to(1.0)  # a new move is the driver's again
+    assert gantry.wait_until_idle().position_m == pytest.approx(1.0, abs=1e-3)
+
+
+def test_a_move_stopped_on_purpose_is_no_error(gantry, gantry_sim):
+    gantry.move_to(1.8, speed_m_s=0.5, wait=False)
+    _until(lambda: gantry_sim.true_position_m > 0.55)
+    gantry.stop()
+    assert gantry.wait_until_idle().position_m < 1.7
