@@ -169,9 +169,12 @@ class Executor:
                 # scan again what the interrupted one scanned: it would see another pack)
                 scanned = {e.part_id for e in store.events(plan_id=s.plan_id, kind="part.registered")
                            if e.actor == "scan"}  # fmt: skip
-                for e in store.events(plan_id=s.plan_id, kind="skill.scan.done"):
+                done = store.events(plan_id=s.plan_id, kind="skill.scan.done")
+                for e in done:
                     scanned.update(e.data.get("parts", ()))
                 need = [p for p in fasteners if p.id not in scanned]
+                if any(e.data.get("step") == st.id for e in done):
+                    need = []  # this step's scan finished: what it did not see, it did not see
                 if need:
                     res = s.scan(step=st.id, parts=[p.id for p in fasteners])
                     report.scan = res.as_dict()
