@@ -242,8 +242,7 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
     from rapid.skills.session import CellSession
 
     cell = build_cell(spec, store.export_plan(pid), seed=opts.seed, removed=removed)
-    session = CellSession(spec, store, cell, operator=None, plan_id=pid, owns_store=True)
-    DeviceGuard.install(cell, stopped=lambda: session.control.stopped)
+    guard = DeviceGuard.install(cell)  # a device fault pauses the run (docs/protocols/faults.md)
     if opts.on_cell is not None:
         opts.on_cell(cell)
     recorder = None
@@ -256,7 +255,8 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
             from rapid.logs import RunRecorder
 
             recorder = RunRecorder.attach(cell)
-    operator = session.operator = _operator(opts, spec)
+    operator = _operator(opts, spec)
+    session = CellSession(spec, store, cell, operator=operator, plan_id=pid, owns_store=True)
     console = None
     if opts.console_port is not None:
         from rapid.hmi import ConsoleServer
@@ -278,6 +278,7 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
             ) from None
         con.print(f"   operator console: {console.url} (requests wait for an answer there)")
     with session, contextlib.ExitStack() as stack:
+        guard.stopped = lambda: session.control.stopped  # an operator's stop is no fault
         if console is not None:
             stack.callback(console.close)
         if opts.bridge_port is not None:
