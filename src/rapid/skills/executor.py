@@ -13,6 +13,11 @@ Resuming: `run()` first recovers the store (`Store.recover_interrupted`: an atte
 back to pending, a run left running becomes interrupted), then skips every part already removed, so
 a confirmed removal is never attempted again and no record is lost. Pause / resume / stop go
 through `session.control` (the progress bar shows the state).
+
+A device fault (`rapid.skills.device_guard`, installed by the main job): the guard has stopped the
+moving devices; the part in progress goes back to pending, and the run is recorded `paused` with
+the fault (`run.paused` event: device, endpoint, call, message); `report.fault` holds it. A later
+run (`rapid run --resume`) closes the paused run (`interrupted`) and continues the plan.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from dataclasses import dataclass, field
 
 from rapid.plan.models import Actor
 from rapid.skills.control import StopRequested
+from rapid.skills.device_guard import DeviceFaultStop
 from rapid.skills.removal import ProgressEvent, RemovalProgress
 from rapid.skills.results import RemovalOutcome, Strategy
 from rapid.skills.review import StepReview
@@ -52,11 +58,14 @@ class ExecutionReport:
     recovered: list[str] = field(default_factory=list)
     sim_time_s: float = 0.0
     scan: dict | None = None
+    fault: dict | None = None
+    """The device fault that paused the run (`FaultRecord.as_dict`), None when none did."""
 
     def as_dict(self) -> dict:
         return {
             "run_id": self.run_id,
             "status": self.status,
+            "fault": self.fault,
             "sim_time_s": round(self.sim_time_s, 2),
             "recovered_after_crash": self.recovered,
             "scan": self.scan,
@@ -114,6 +123,9 @@ class Executor:
                 if report.steps[-1].status == "declined":
                     status = "stopped"
                     break
+        except DeviceFaultStop as exc:
+            status = "paused"
+            report.fault = exc.fault.as_dict()
         except StopRequested:
             status = "stopped"
         except SafetyRefused:
@@ -122,9 +134,14 @@ class Executor:
         finally:
             report.sim_time_s = s.cell.clock.now() - t0
             report.status = status
-            store.end_run(run_id, status, actor="executor",
-                          data={"sim_time_s": round(report.sim_time_s, 2)},
-                          sim_time_s=report.sim_time_s)  # fmt: skip
+            data = {"sim_time_s": round(report.sim_time_s, 2)}
+            if status == "paused":  # open until a resumed job closes it
+                store.set_run_status(run_id, "paused", actor="executor",
+                                     data={**data, "fault": report.fault},
+                                     sim_time_s=report.sim_time_s)  # fmt: skip
+            else:
+                store.end_run(run_id, status, actor="executor", data=data,
+                              sim_time_s=report.sim_time_s)  # fmt: skip
         return report
 
     # ---- one step -----------------------------------------------------------------------------
@@ -152,10 +169,17 @@ class Executor:
             others = [p for p in todo if not p.part.is_fastener]
             if self.scan and self.strategy != Strategy.TAUGHT:
                 # a pose from the template (even one the template calls "vision") is nominal:
-                # scan unless every fastener was registered by a scan of this store
+                # scan unless every fastener was registered by a scan of this store, or a scan
+                # of this store already looked for it and finished (a resumed job does not
+                # scan again what the interrupted one scanned: it would see another pack)
                 scanned = {e.part_id for e in store.events(plan_id=s.plan_id, kind="part.registered")
                            if e.actor == "scan"}  # fmt: skip
+                done = store.events(plan_id=s.plan_id, kind="skill.scan.done")
+                for e in done:
+                    scanned.update(e.data.get("parts", ()))
                 need = [p for p in fasteners if p.id not in scanned]
+                if any(e.data.get("step") == st.id for e in done):
+                    need = []  # this step's scan finished: what it did not see, it did not see
                 if need:
                     res = s.scan(step=st.id, parts=[p.id for p in fasteners])
                     report.scan = res.as_dict()
