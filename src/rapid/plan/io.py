@@ -19,6 +19,7 @@ import pydantic
 from rapid.errors import PlanError, format_path
 from rapid.errors import ValidationError as RapidValidationError
 from rapid.plan.models import Plan, check_ids
+from rapid.plan.pack import PackDescription
 
 __all__ = [
     "format_path",
@@ -28,6 +29,10 @@ __all__ = [
     "dumps_plan",
     "save_plan",
     "MAX_PLAN_BYTES",
+    "pack_from_dict",
+    "loads_pack",
+    "load_pack",
+    "dumps_pack_toml",
 ]
 
 MAX_PLAN_BYTES = 64 * 1024 * 1024
@@ -179,3 +184,67 @@ def save_plan(plan: Plan, path: str | os.PathLike[str]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return p
+
+
+# ---- the pack description on its own (pack.toml / pack.json) -------------------------------------
+def pack_from_dict(data: Any, source: str = "") -> PackDescription:
+    """Validate a decoded pack description (JSON or TOML); `PlanError` lists every problem with
+    its path (`fasteners[2].type`), as `plan_from_dict` does for a plan."""
+    if not isinstance(data, dict):
+        _raise([("<root>", f"a pack description is an object, got {type(data).__name__}")], source)
+    try:
+        text = json.dumps(data, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        _raise([("<root>", f"not a JSON document: {exc}")], source)
+    except RecursionError:
+        _raise([("<root>", "not a JSON document: nested too deeply")], source)
+    try:
+        return PackDescription.model_validate_json(text, strict=True)
+    except pydantic.ValidationError as exc:
+        _raise(_problems(exc), source)
+    raise AssertionError("unreachable")
+
+
+def loads_pack(text: str | bytes, source: str = "", *, toml: bool = False) -> PackDescription:
+    """Parse and validate a pack description: TOML when `toml`, else JSON."""
+    if not toml:
+        return pack_from_dict(_decode(text, source), source)
+    import tomllib
+
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            _raise([("<root>", f"not UTF-8 at byte {exc.start}")], source)
+    if len(text) > MAX_PLAN_BYTES:
+        _raise([("<root>", f"pack description is larger than {MAX_PLAN_BYTES} bytes")], source)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        _raise([("<root>", f"not valid TOML: {exc}")], source)
+    return pack_from_dict(data, source)
+
+
+def load_pack(path: str | os.PathLike[str]) -> PackDescription:
+    """Read and validate a pack description file (`.toml`, else JSON)."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise PlanError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    return loads_pack(raw, source=str(p), toml=p.suffix.lower() == ".toml")
+
+
+def _drop_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [_drop_none(v) for v in value]
+    return value
+
+
+def dumps_pack_toml(pack: PackDescription) -> str:
+    """The description as TOML (unknown values left out: TOML has no null)."""
+    import tomli_w
+
+    return tomli_w.dumps(_drop_none(pack.model_dump(mode="json")))

@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_vali
 
 from rapid.errors import PlanError
 from rapid.geometry import Pose
+from rapid.plan.pack import PackDescription
 
 __all__ = [
     "PLAN_FORMAT",
@@ -289,6 +290,11 @@ class Plan(_Model):
         "battery", description="frame of every part pose: world = T_world_battery @ pose"
     )
     description: Text = ""
+    pack: PackDescription | None = Field(
+        None,
+        description="the pack model's description (outline, cover profile, fasteners; "
+        "docs/packs.md); null: the cell's battery outline and the Ioniq 5's cover",
+    )
     steps: list[Step] = Field(min_length=1)
 
     @model_validator(mode="after")

@@ -166,7 +166,7 @@ def test_pack_height_comes_from_the_spec() -> None:
 
 
 def test_template_registry() -> None:
-    assert set(TEMPLATES) == {"ioniq5"}
+    assert set(TEMPLATES) == {"ioniq5", "generic", "compact_stepped", "long_recessed"}
     assert template("ioniq5") == ioniq5()
     with pytest.raises(Exception, match="unknown template 'leaf'"):
         template("leaf")

@@ -39,9 +39,10 @@ from rapid.plan.models import (
     Step,
     ThreadSize,
 )
+from rapid.plan.pack import CoverProfile, FastenerType, Interior, Outline, PackDescription, PackStep
 from rapid.plan.scan_dedup import Detection, MergedPart, deduplicate
 
-__all__ = ["ioniq5", "cover_fasteners", "HOLE_COINCIDENCE_M"]
+__all__ = ["ioniq5", "ioniq5_pack", "cover_fasteners", "HOLE_COINCIDENCE_M"]
 
 HOLE_COINCIDENCE_M = 0.015
 """A fastener and a screw-hole detection closer than this (horizontally) are the same spot [m]."""
@@ -113,6 +114,50 @@ def _placeholders(step_id: str, n: int, label: str, kind: PartKind, **kw) -> lis
         )
         for i in range(n)
     ]
+
+
+def ioniq5_pack(spec: CellSpec | None = None) -> PackDescription:
+    """The Ioniq 5's pack description, for the cell `spec`'s battery (outline, mass, voltage).
+
+    Its cover fasteners are the research scan's (in the plan's parts), so the description holds
+    their types but no fastener groups; the flange's height and width are left to be taken from
+    those fasteners (`null`), the main panel's top is the outline's height, and the cover is the
+    dark glossy painted steel of the research cell's pack with its beads and warning label. The
+    twin builds exactly the cover it built before descriptions existed from it."""
+    spec = spec or CellSpec.default()
+    b = spec.battery
+    L, W, H = (float(v) for v in b.size_m)
+    return PackDescription(
+        id=b.model,
+        name="Hyundai Ioniq 5 pack",
+        synthetic=False,
+        description=(
+            "The research cell's pack (RAPID paper): outline 2.12 m x 1.22 m, 800 V; the top "
+            "cover's 8 large screws, 41 screws and 27 nuts from the research cell's scan."
+        ),
+        outline=Outline(length_m=L, width_m=W, height_m=H),
+        mass_kg=b.mass_kg,
+        voltage_v=b.voltage_v,
+        cover=CoverProfile(),
+        fastener_types=[
+            FastenerType(name="large_screw", kind="screw", label="large screw", drive="hex"),
+            FastenerType(name="screw", kind="screw", drive="hex"),
+            FastenerType(name="nut", kind="nut", drive="hex"),
+            FastenerType(name="bolt", kind="bolt", drive="hex"),
+            FastenerType(name="module_screw", kind="screw", label="module screw", drive="hex"),
+            FastenerType(name="m14_screw", kind="screw", drive="hex", thread="M14"),
+        ],
+        steps=[
+            PackStep(
+                id="s03",
+                name="cover plate",
+                actor="human",
+                hazards=["high_voltage", "sharp_edges"],
+                removes_cover=True,
+            ),
+        ],  # fmt: skip
+        interior=Interior(module_grid=(16, 2), depth_m=0.06),
+    )
 
 
 def ioniq5(spec: CellSpec | None = None) -> Plan:
@@ -237,6 +282,7 @@ def ioniq5(spec: CellSpec | None = None) -> Plan:
         id="ioniq5",
         name="Hyundai Ioniq 5 pack",
         battery_model=spec.battery.model,
+        pack=ioniq5_pack(spec),
         description=(
             "The 12 steps of the manual teardown (RAPID paper, Table I). Poses in the battery "
             "frame; the top cover's fasteners from the research cell's scan, deduplicated."
