@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 ShapeKind = Literal["box", "cylinder", "hex"]
-Finish = Literal["steel", "zinc", "dark", "copper", "plastic", "rubber"]
+Finish = Literal["steel", "zinc", "dark", "copper", "plastic", "rubber", "aluminium"]
 
 # Material response per finish: (specular, shininess). Dark painted steel is glossy (the reflective
 # cover the research's depth camera struggled with); plastic is matte.
@@ -48,6 +48,7 @@ FINISH_MATERIAL: dict[str, tuple[float, float]] = {
     "copper": (0.45, 0.6),
     "plastic": (0.15, 0.2),
     "rubber": (0.05, 0.05),
+    "aluminium": (0.35, 0.3),  # bare sheet: a broad, soft highlight
 }
 
 

@@ -123,7 +123,7 @@ def nominal_parts(spec: CellSpec, plan, *, seed: int = 0) -> list[NominalPart]:
                 thread=_thread(part, look),
             )
         )  # fmt: skip
-    return out + interior_layout(spec, unposed)
+    return out + interior_layout(spec, unposed, getattr(plan, "pack", None))
 
 
 def _mirror_slot(spec: CellSpec, siblings: list[NominalPart]) -> np.ndarray | None:
@@ -160,13 +160,22 @@ def _T(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
 
 
 def interior_layout(
-    spec: CellSpec, parts: Sequence[tuple[str, str, str, str | None]]
+    spec: CellSpec, parts: Sequence[tuple[str, str, str, str | None]], pack=None
 ) -> list[NominalPart]:
-    """Nominal poses inside the pack for (id, label, look, step) tuples (see the module doc)."""
-    L, W, H = spec.battery.size_m
-    z0 = H - INTERIOR_DEPTH_M
-    hx, hy = 0.5 * L - FLANGE_WIDTH_M, 0.5 * W - FLANGE_WIDTH_M
-    nx, ny = MODULE_GRID
+    """Nominal poses inside the pack for (id, label, look, step) tuples (see the module doc):
+    the pack description's outline, module grid and depth (`pack`; None: the cell's outline,
+    `MODULE_GRID`, `INTERIOR_DEPTH_M`)."""
+    if pack is None:
+        L, W, H = spec.battery.size_m
+        z0 = H - INTERIOR_DEPTH_M
+        rim = FLANGE_WIDTH_M
+        nx, ny = MODULE_GRID
+    else:
+        L, W, _ = pack.outline.size_m
+        z0 = pack.top_z_m - pack.interior.depth_m
+        rim = pack.cover.flange_width_m or FLANGE_WIDTH_M
+        nx, ny = pack.interior.module_grid
+    hx, hy = 0.5 * L - rim, 0.5 * W - rim
     mx, my = 2 * hx / nx, 2 * hy / ny  # module pitch
     by_look: dict[str, list[tuple[str, str, str | None]]] = defaultdict(list)
     for pid, label, look, step in parts:

@@ -131,8 +131,11 @@ class TwinScene:
     # ---- construction -----------------------------------------------------------------------
     def _base_spec(self) -> mujoco.MjSpec:
         from rapid.cell.mjcf import build_cell_mjcf
+        from rapid.plan.pack import cell_for_pack
 
-        s = mujoco.MjSpec.from_string(build_cell_mjcf(self.spec, parts=None, cover=False))
+        # the table under this pack: sized from its outline (the placement is the cell's)
+        cell = cell_for_pack(self.spec, self.world.pack)
+        s = mujoco.MjSpec.from_string(build_cell_mjcf(cell, parts=None, cover=False))
         w, h = self.options.offscreen_size
         s.visual.global_.offwidth = int(w)
         s.visual.global_.offheight = int(h)
@@ -287,7 +290,7 @@ class TwinScene:
             )
         # the cover: its own body so it can be lifted off as a whole
         cover = battery.add_body(name="cover")
-        dark, label = self._look("cover"), self._look("label")
+        dark, label = self._material(g.rgba, g.finish), self._look("label")
         fz = g.flange_z - 0.5 * SHEET_M
         ox, oy = g.outer_half_extents
         ix, iy = hx - fw, hy - fw
@@ -311,19 +314,38 @@ class TwinScene:
             )
         pxh, pyh = g.panel_half_extents
         wall = 0.02
-        h_panel = 0.5 * (g.top_z - (g.flange_z - SHEET_M))
-        self._visual(
-            cover,
-            "cover/panel",
-            "box",
-            (pxh + wall, pyh + wall, h_panel),
-            (0, 0, g.top_z - h_panel),
-            ident,
-            dark,
-            PACK_GROUP,
-        )
+        base = g.flange_z - SHEET_M
+        if not g.panels:
+            h_panel = 0.5 * (g.top_z - base)
+            self._visual(
+                cover,
+                "cover/panel",
+                "box",
+                (pxh + wall, pyh + wall, h_panel),
+                (0, 0, g.top_z - h_panel),
+                ident,
+                dark,
+                PACK_GROUP,
+            )
+        else:
+            # the panels cut the main panel into cells, each of one height (a recess is a low cell)
+            base = min([base] + [pn.top_z - SHEET_M for pn in g.panels])
+            for k, (x0, x1, y0, y1, z) in enumerate(_panel_cells(g, pxh + wall, pyh + wall)):
+                half = 0.5 * (z - base)
+                if half <= 0:
+                    continue
+                self._visual(
+                    cover,
+                    f"cover/panel{k}",
+                    "box",
+                    (0.5 * (x1 - x0), 0.5 * (y1 - y0), half),
+                    (0.5 * (x0 + x1), 0.5 * (y0 + y1), z - half),
+                    ident,
+                    dark,
+                    PACK_GROUP,
+                )
         # stiffening beads along the length, interrupted where a part sits (it sits on the
-        # panel, not on a bead), and a warning label near one end
+        # panel, not on a bead) or a panel of another height is, and a warning label near one end
         T_bw = invert(truth.T_world_battery)
         spots = [
             ((T_bw @ p.T_world_seat)[:3, 3], p.appearance.radius_m + 0.006)
@@ -331,8 +353,16 @@ class TwinScene:
             if not p.under_cover
         ]
         half_x, half_w = 0.8 * pxh, 0.05 * pyh
-        for k, y in enumerate(np.linspace(-0.55, 0.55, 4) * pyh):
+        for k, y in enumerate(np.linspace(-0.55, 0.55, 4) * pyh if g.beads else ()):
             cuts = sorted((p[0] - r, p[0] + r) for p, r in spots if abs(p[1] - y) < half_w + r)
+            cuts = sorted(
+                cuts
+                + [
+                    (pn.x_min - 0.01, pn.x_max + 0.01)
+                    for pn in g.panels
+                    if pn.y_min - 0.01 < y + half_w and y - half_w < pn.y_max + 0.01
+                ]
+            )
             start, pieces = -half_x, []
             for a, b in cuts:
                 if a > start:
@@ -351,16 +381,19 @@ class TwinScene:
                     dark,
                     PACK_GROUP,
                 )
-        self._visual(
-            cover,
-            "cover/label",
-            "box",
-            (0.05, 0.035, 0.0002),
-            (0.6 * pxh, 0.8 * pyh, g.top_z + 0.0002),
-            ident,
-            label,
-            PACK_GROUP,
-        )
+        if g.warning_label:
+            lx, ly = 0.6 * pxh, 0.8 * pyh
+            lz = g.surface_z(lx, ly) or g.top_z
+            self._visual(
+                cover,
+                "cover/label",
+                "box",
+                (0.05, 0.035, 0.0002),
+                (lx, ly, lz + 0.0002),
+                ident,
+                label,
+                PACK_GROUP,
+            )
 
     def _surface_below(self, g: CoverGeometry, p_battery: np.ndarray, under: bool) -> float:
         if under:
@@ -535,6 +568,23 @@ class TwinScene:
                 geomid,
             )
             return None if dist < 0 else float(dist)
+
+
+def _panel_cells(g: CoverGeometry, hx: float, hy: float) -> list[tuple[float, ...]]:
+    """The main panel's footprint (|x| <= hx, |y| <= hy) cut at every panel edge: (x0, x1, y0,
+    y1, top z) per cell, the height `g.surface_z` at its centre [m]."""
+    xs, ys = {-hx, hx}, {-hy, hy}
+    for p in g.panels:
+        xs |= {min(max(v, -hx), hx) for v in (p.x_min, p.x_max)}
+        ys |= {min(max(v, -hy), hy) for v in (p.y_min, p.y_max)}
+    xs_, ys_ = sorted(xs), sorted(ys)
+    cells = []
+    for x0, x1 in zip(xs_[:-1], xs_[1:], strict=True):
+        for y0, y1 in zip(ys_[:-1], ys_[1:], strict=True):
+            if x1 - x0 > 1e-6 and y1 - y0 > 1e-6:
+                z = g.surface_z(0.5 * (x0 + x1), 0.5 * (y0 + y1))
+                cells.append((x0, x1, y0, y1, g.top_z if z is None else z))
+    return cells
 
 
 def _rz(yaw: float) -> np.ndarray:

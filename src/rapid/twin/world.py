@@ -264,6 +264,8 @@ class World:
         seed: seeds every random draw (registration, placement, states, appearance).
         config: how this instance deviates from nominal.
         q: initial joint state (default `spec.q_home()`).
+        pack: the pack description (`rapid.plan.pack.PackDescription`): outline, cover profile,
+            material; None: the cell's outline with the Ioniq 5's cover.
     """
 
     def __init__(
@@ -274,8 +276,10 @@ class World:
         seed: int = 0,
         config: WorldConfig | None = None,
         q: np.ndarray | None = None,
+        pack=None,
     ) -> None:
         self.spec = spec
+        self.pack = pack
         self.seed = int(seed)
         self.config = config or WorldConfig()
         self._lock = threading.RLock()
@@ -285,7 +289,7 @@ class World:
         if unknown:
             raise ValidationError(f"unknown part ids {unknown}", path="config.states")
         self._cover_geometry = cover_geometry(
-            spec, [(p.look_name, p.T_battery_part) for p in parts]
+            spec, [(p.look_name, p.T_battery_part) for p in parts], pack
         )
         self._cover_on = bool(self.config.cover_on)
         self._tool = ToolTruth(extension=spec.tool.extension)
@@ -333,10 +337,13 @@ class World:
         config: WorldConfig | None = None,
         q: np.ndarray | None = None,
     ) -> World:
-        """The world of one pack described by `plan` (a `rapid.plan.Plan`); see `nominal_parts`."""
+        """The world of one pack described by `plan` (a `rapid.plan.Plan`; its `pack` description
+        shapes the cover); see `nominal_parts`."""
         from rapid.twin.plan_parts import nominal_parts
 
-        return cls(spec, nominal_parts(spec, plan, seed=seed), seed=seed, config=config, q=q)
+        pack = getattr(plan, "pack", None)
+        parts = nominal_parts(spec, plan, seed=seed)
+        return cls(spec, parts, seed=seed, config=config, q=q, pack=pack)
 
     @staticmethod
     def _check_parts(parts: Sequence[NominalPart]) -> None:
