@@ -7,7 +7,11 @@ and at the operating threshold for precision / recall / the confusion matrix; in
 twin_frames`) are ignore regions, as COCO's `iscrowd`; the `*_strict` figures score those with at
 least 12 visible pixels as ground truth instead.
 
-Scan: `twin_scan` over an Ioniq 5 pack (seeded placement and registration error, the full sensor
+`pack` (`--pack`): the pack model the frames and the scan are of (a template name such as
+`compact_stepped`, `generic:S`, a pack description or plan file: `rapid.plan.templates.plan_for`);
+default the Ioniq 5. The detector is the same shipped model whichever the pack.
+
+Scan: `twin_scan` over an Ioniq 5 pack (or `pack`) (seeded placement and registration error, the full sensor
 model), then the fused objects against the twin's truth (per label, Hungarian assignment gated at
 15 mm): localisation error of the fasteners (median, p95), duplicates (extra objects of a truth part's
 label within 30 mm of it), misses (visible truth parts with no object), false positives. The same
@@ -57,13 +61,24 @@ VIEWS_PER_PACK = 8
 class DetectionChunk:
     """A campaign trial of the detection bench: the held-out frames of pack `pack`
     (`twin_frames(n_frames, seed, first_pack=pack)`), detected by the ONNX model `model` (None:
-    the shipped one) at the score threshold `load_threshold` it is loaded with."""
+    the shipped one) at the score threshold `load_threshold` it is loaded with; `layout`: the
+    pack model (`plan_for`; None: the Ioniq 5)."""
 
     seed: int
     pack: int
     n_frames: int
     model: str | None
     load_threshold: float
+    layout: str | None = None
+
+
+@functools.lru_cache(maxsize=4)
+def _bench_plan(layout: str | None):
+    if layout is None:
+        return None
+    from rapid.plan.templates import plan_for
+
+    return plan_for(layout)
 
 
 @functools.lru_cache(maxsize=2)
@@ -81,7 +96,8 @@ def detect_chunk(chunk: DetectionChunk) -> dict:
 
     det = _detector(chunk.model, chunk.load_threshold)
     frames = []
-    for f in twin_frames(chunk.n_frames, chunk.seed, first_pack=chunk.pack):
+    plan = _bench_plan(chunk.layout)
+    for f in twin_frames(chunk.n_frames, chunk.seed, first_pack=chunk.pack, plan=plan):
         t0 = time.perf_counter()
         dets = det.detect(f.colour, None, score_threshold=0.001)
         infer_ms = (time.perf_counter() - t0) * 1e3
@@ -109,6 +125,7 @@ def run_detection_bench(
     progress=None,
     strict: bool = False,
     campaign: dict | None = None,
+    pack: str | None = None,
 ):
     """Detection metrics on `n_images` held-out twin frames; returns (DetectionMetrics, infer_ms),
     and with `strict` also the metrics with the frames' ignore regions of at least the labelling's
@@ -130,6 +147,7 @@ def run_detection_bench(
                 min(VIEWS_PER_PACK, n_images - k * VIEWS_PER_PACK),
                 model,
                 load_threshold,
+                pack,
             ),
         )
         for k in range(math.ceil(n_images / VIEWS_PER_PACK))
@@ -270,6 +288,7 @@ def run_vision_bench(
     progress_factory=None,
     region_battery: tuple[float, float, float, float] | None = None,
     campaign: dict | None = None,
+    pack: str | None = None,
 ) -> VisionBenchResult:
     """Detection on `n_images` held-out frames (its packs a campaign: `campaign`), then one
     scan (serial)."""
@@ -282,7 +301,14 @@ def run_vision_bench(
     det = load_detector("onnx", model, score_threshold=settings.score_threshold)
     prog = progress_factory("held-out twin frames", n_images) if progress_factory else None
     metrics, times, strict = run_detection_bench(
-        det, n_images, seed, settings.score_threshold, prog, strict=True, campaign=campaign
+        det,
+        n_images,
+        seed,
+        settings.score_threshold,
+        prog,
+        strict=True,
+        campaign=campaign,
+        pack=pack,
     )
     figures = {
         "seed": seed,
@@ -297,6 +323,7 @@ def run_vision_bench(
         "ground_truth_strict": strict.n_gt,
         "infer_ms_median": float(np.median(times)) if times else float("nan"),
         "model": str(det.path.name),
+        "pack": pack or "ioniq5",
     }
     png = None
     if confusion_png:
@@ -314,11 +341,13 @@ def run_vision_bench(
         mem = _Recording(rule=settings.rule, merge_distance_m=settings.merge_distance_m)
         sprog = progress_factory("scan views", 0) if progress_factory else None
         from rapid.cell.spec import CellSpec
+        from rapid.plan.pack import cell_for_plan
         from rapid.plan.templates import template
         from rapid.twin.world import World
 
         spec = CellSpec.default()
-        plan = template("ioniq5", spec)
+        plan = _bench_plan(pack) or template("ioniq5", spec)
+        spec = cell_for_plan(spec, plan)
         world = World.from_plan(spec, plan, seed=seed)
         from rapid.twin.camera import TwinCamera
 

@@ -144,12 +144,17 @@ def _bench(args: argparse.Namespace) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from rapid.perception.bench import PAPER, run_vision_bench
 
-    print(f"rapid bench vision: {args.images} held-out twin frames, seed {args.seed}")
+    if args.pack is not None:
+        from rapid.plan.templates import plan_for
+
+        plan_for(args.pack)  # a bad --pack is one error before anything renders
+    pack = f", pack {args.pack}" if args.pack else ""
+    print(f"rapid bench vision: {args.images} held-out twin frames, seed {args.seed}{pack}")
     from rapid.campaign.options import campaign_options
 
     res = run_vision_bench(args.images, args.seed, json_path=args.json, confusion_png=args.confusion,
                            scan=not args.no_scan, model=args.model, progress_factory=progress_bar,
-                           campaign=campaign_options(args, "vision"))  # fmt: skip
+                           campaign=campaign_options(args, "vision"), pack=args.pack)  # fmt: skip
     f = res.figures
     print(f"{'metric':<22s}{'ours':>10s}{'paper (YOLO-World X)':>24s}")
     for k in ("map50", "map50_95", "precision", "recall"):
@@ -234,6 +239,12 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     )
     b.add_argument("--images", type=int, default=100)
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument(
+        "--pack",
+        default=None,
+        help="the pack model: a template (ioniq5, compact_stepped, long_recessed), generic:S, or "
+        "a pack description / plan file (default: the Ioniq 5)",
+    )
     b.add_argument("--json", default=None)
     b.add_argument("--confusion", default="vision_confusion.png", help="confusion matrix PNG path")
     b.add_argument("--model", default=None)

@@ -24,6 +24,7 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.errors import ConfigError, PlanError
 from rapid.plan.models import Plan
+from rapid.plan.pack import cell_for_plan
 
 __all__ = ["JobOptions", "demo_options", "run_job", "load_job_plan", "check_plan_for_cell"]
 
@@ -220,7 +221,9 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
     from rapid.skills.executor import Executor
     from rapid.skills.session import CellSession
 
-    cell = build_cell(spec, store.export_plan(pid), seed=opts.seed, removed=removed)
+    plan = store.export_plan(pid)
+    spec = cell_for_plan(spec, plan)  # the pack's outline (scan views, cover map); cell placement
+    cell = build_cell(spec, plan, seed=opts.seed, removed=removed)
     recorder = None
     if opts.record:
         import importlib.util
@@ -327,6 +330,7 @@ def _dry_run(con, spec, opts, plan, db, stored) -> int:
             plan = store.export_plan(pid)
             removed = [p.id for p in store.parts(pid, state="removed")]
     steps = check_plan_for_cell(plan, spec, opts.steps)
+    spec = cell_for_plan(spec, plan)  # the pack's outline (scan views, collision box)
     cell = build_cell(spec, plan, seed=opts.seed, removed=removed)
     try:
         job = plan_job(spec, plan, cell, steps=steps, strategy=opts.strategy, skip=set(removed))

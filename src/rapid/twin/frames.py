@@ -1,8 +1,8 @@
 """Labelled frames rendered by the digital twin: training images and the held-out test set of
 `rapid bench vision`.
 
-Each frame comes from a seeded pack instance (`World.from_plan` on the Ioniq 5 template, the cover
-on or lifted off) seen by the twin's camera with its sensor model from a random pose over the pack.
+Each frame comes from a seeded pack instance (`World.from_plan` on the Ioniq 5 template or the
+plan given, the cover on or lifted off) seen by the twin's camera with its sensor model from a random pose over the pack.
 Boxes come from the renderer's segmentation, which is ground truth: this module is a dataset and
 benchmark tool, never used by the robot's own code. A part is labelled when it has a detector class
 (`PartTruth.class_label`), at least `min_pixels` visible pixels, and its visible box spans at
@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rapid.cell.spec import CellSpec
+from rapid.plan.pack import cell_for_plan
 from rapid.plan.templates import template
 from rapid.twin.camera import TwinCamera
 from rapid.twin.world import World
@@ -146,11 +147,14 @@ def twin_frames(
     min_pixels: int = MIN_LABEL_PIXELS,
     min_visible_fraction: float = 0.6,
     first_pack: int = 0,
+    plan=None,
 ) -> Iterator[TwinFrame]:
     """Yield `n_frames` labelled twin frames from packs seeded `seed * 1000 + k`, k from
-    `first_pack` (each pack's frames depend on (seed, k) only: a campaign renders packs apart)."""
+    `first_pack` (each pack's frames depend on (seed, k) only: a campaign renders packs apart).
+    `plan`: the pack model (default: the Ioniq 5 template); the views follow its outline."""
     spec = spec or CellSpec.default()
-    plan = template("ioniq5", spec)
+    plan = plan if plan is not None else template("ioniq5", spec)
+    spec = cell_for_plan(spec, plan)
     done = 0
     pack = first_pack
     while done < n_frames:

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from rapid.cell.spec import CellSpec
 from rapid.perception.detector import Detector
 from rapid.perception.pipeline import ScanReport, ScanSettings, scan_pack
+from rapid.plan.pack import cell_for_plan
 from rapid.plan.templates import template
 from rapid.twin.camera import TwinCamera
 from rapid.twin.world import World
@@ -37,6 +38,7 @@ def twin_scan(
     """`scan_pack` on the digital twin; returns (report, world) — the world holds the truth."""
     spec = spec or CellSpec.default()
     plan = plan if plan is not None else template("ioniq5", spec)
+    spec = cell_for_plan(spec, plan)  # the pack's outline sizes the scan; the cell places it
     world = world if world is not None else World.from_plan(spec, plan, seed=seed)
     with TwinCamera(spec, world, seed=seed) as cam:
         report = scan_pack(spec, plan, cam, world.set_q, world.q, detector=detector, settings=settings,

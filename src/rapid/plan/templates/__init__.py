@@ -17,7 +17,15 @@ from rapid.plan.models import Plan
 from rapid.plan.templates.hyundai_ioniq5 import ioniq5, ioniq5_pack
 from rapid.plan.templates.packs import LAYOUTS, generic_plan, layout, plan_from_pack
 
-__all__ = ["ioniq5", "ioniq5_pack", "template", "TEMPLATES", "plan_from_pack", "LAYOUTS"]
+__all__ = [
+    "ioniq5",
+    "ioniq5_pack",
+    "template",
+    "TEMPLATES",
+    "plan_from_pack",
+    "LAYOUTS",
+    "plan_for",
+]
 
 
 def _generic(spec: CellSpec | None = None, **params) -> Plan:
@@ -52,3 +60,37 @@ def template(name: str, spec: CellSpec | None = None, **params) -> Plan:
             f"template {name!r} takes no parameters (got {sorted(params)}); only 'generic' does"
         )
     return factory(spec, **params)
+
+
+def plan_for(source: str, spec: CellSpec | None = None) -> Plan:
+    """A plan named by a short text, as commands take it (`--pack`): a template name
+    (`ioniq5`, `compact_stepped`, ...), `generic:S` (the generic pack of seed S), a pack
+    description file (`.toml`, or `.json` holding a `rapid.pack/1`) or a plan JSON file."""
+    from pathlib import Path
+
+    if source in TEMPLATES:
+        return template(source, spec)
+    if source.startswith("generic:"):
+        try:
+            seed = int(source[len("generic:") :])
+        except ValueError:
+            raise PlanError(f"{source!r}: generic:S needs an integer seed") from None
+        return template("generic", spec, seed=seed)
+    path = Path(source)
+    if not path.exists():
+        raise PlanError(
+            f"{source!r} is no template ({sorted(TEMPLATES)}, generic:S) nor an existing file"
+        )
+    from rapid.plan.io import load_pack, load_plan
+
+    if path.suffix.lower() == ".toml":
+        return plan_from_pack(load_pack(path))
+    import json
+
+    try:
+        head = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        head = None
+    if isinstance(head, dict) and head.get("format") == "rapid.pack/1":
+        return plan_from_pack(load_pack(path))
+    return load_plan(path)
