@@ -195,9 +195,10 @@ def _new(args: argparse.Namespace) -> int:
     from rapid.plan.io import dumps_pack_toml, dumps_plan, load_pack
     from rapid.plan.templates import plan_from_pack, template
 
-    params = _generic_params(args)
-    name = args.template or ("generic" if params else "ioniq5")
+    name = args.template or "ioniq5"
     try:
+        params = _generic_params(args)
+        name = args.template or ("generic" if params else "ioniq5")
         if args.pack is not None:
             if args.template is not None or params:
                 raise PlanError("--pack takes no --template nor generic numbers", path="--pack")

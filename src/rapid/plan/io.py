@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -39,11 +40,16 @@ MAX_PLAN_BYTES = 64 * 1024 * 1024
 """Plans larger than this are refused before parsing."""
 
 
+_UNION_TAG = re.compile(r"(fasteners\[\d+\])\.(?:rim|grid|points)(?=\.|\[|$)")
+"""Pydantic names the member of a tagged union in its error locations (`fasteners[0].rim.count`);
+the document's path has no such step (`fasteners[0].count`)."""
+
+
 def _problems(exc: pydantic.ValidationError, prefix: str = "") -> list[tuple[str, str]]:
     problems: list[tuple[str, str]] = []
     for err in exc.errors():
         inner = (err.get("ctx") or {}).get("error")
-        base = format_path(err["loc"])
+        base = _UNION_TAG.sub(r"\1", format_path(err["loc"]))
         if isinstance(inner, RapidValidationError) and inner.errors:
             # A cross-field check that already knows its own paths (relative to the model it ran on).
             for path, msg in inner.errors:
