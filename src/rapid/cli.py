@@ -42,6 +42,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "rapid.skills.cli",
     "rapid.agent.cli",
     "rapid.run.cli",
+    "rapid.run.packs_cli",
 )
 
 
