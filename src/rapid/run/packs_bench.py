@@ -28,12 +28,13 @@ __all__ = ["PackTrial", "pack_trial", "run_packs_bench"]
 @dataclass(frozen=True)
 class PackTrial:
     """One job: the plan file, the twin pack's seed, the steps (None: the plan's robot steps with
-    posed fasteners) and the strategy."""
+    posed fasteners), the strategy, and at most `max_parts` parts per step (None: all)."""
 
     plan_path: str
     seed: int = 0
     steps: tuple[str, ...] | None = None
     strategy: str = "servo_retry"
+    max_parts: int | None = None
 
 
 @contextlib.contextmanager
@@ -97,13 +98,19 @@ def pack_trial(trial: PackTrial, out_dir: Path | None = None) -> dict:
                     fresh=True,
                     record=False,
                     progress=False,
+                    max_parts=trial.max_parts,
                 )
             )
         wall = time.perf_counter() - t0
         report = json.loads((out_dir / "report.json").read_text())
     world, spec = seen["world"], seen["spec"]
     truth = world.ground_truth().parts
-    ids = [p.id for st in plan.steps if st.id in steps for p in st.parts if p.is_fastener]
+    ids = [
+        pid
+        for st in plan.steps
+        if st.id in steps
+        for pid in [p.id for p in st.parts if p.is_fastener][: trial.max_parts]
+    ]
     robot = {pid for d in report["steps"] for pid in d["removed_by_robot"]}
     operator = {pid for d in report["steps"] for pid in d["removed_by_operator"]}
     qs = np.array(seen["qs"]) if seen["qs"] else np.zeros((0, 7))
@@ -136,6 +143,7 @@ def run_packs_bench(
     *,
     steps: tuple[str, ...] | None = None,
     strategy: str = "servo_retry",
+    max_parts: int | None = None,
     json_path: str | None = None,
     progress=None,
 ) -> list[dict]:
@@ -143,7 +151,7 @@ def run_packs_bench(
     rows = []
     for path in plan_paths:
         for seed in seeds:
-            row = pack_trial(PackTrial(path, seed, steps, strategy))
+            row = pack_trial(PackTrial(path, seed, steps, strategy, max_parts))
             rows.append(row)
             if progress:
                 progress(row)

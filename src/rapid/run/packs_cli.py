@@ -26,6 +26,7 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     b.add_argument("--seeds", default="0", help="twin pack seeds, comma-separated (default 0)")
     b.add_argument("--steps", default=None, help="step ids (default: the robot's fastener steps)")
     b.add_argument("--strategy", default="servo_retry")
+    b.add_argument("--max-parts", type=int, default=None, help="at most N parts per step")
     b.add_argument("--json", default=None, metavar="PATH")
     b.set_defaults(handler=_bench)
 
@@ -67,7 +68,13 @@ def _bench(args: argparse.Namespace) -> int:
             )
 
         rows = run_packs_bench(
-            paths, seeds, steps=steps, strategy=args.strategy, json_path=args.json, progress=show
+            paths,
+            seeds,
+            steps=steps,
+            strategy=args.strategy,
+            max_parts=args.max_parts,
+            json_path=args.json,
+            progress=show,
         )
     n = sum(r["fasteners"] for r in rows)
     removed = sum(r["removed_by_robot"] for r in rows)

@@ -151,16 +151,20 @@ def twin_frames(
 ) -> Iterator[TwinFrame]:
     """Yield `n_frames` labelled twin frames from packs seeded `seed * 1000 + k`, k from
     `first_pack` (each pack's frames depend on (seed, k) only: a campaign renders packs apart).
-    `plan`: the pack model (default: the Ioniq 5 template); the views follow its outline."""
-    spec = spec or CellSpec.default()
-    plan = plan if plan is not None else template("ioniq5", spec)
-    spec = cell_for_plan(spec, plan)
+    `plan`: the pack model (default: the Ioniq 5 template), or a function of the pack seed giving
+    each pack its own model (e.g. `lambda s: generic_plan(s)`: a new generated pack, cover
+    material and layout per pack, for training sets wider than one pack); the views follow each
+    pack's outline."""
+    base = spec or CellSpec.default()
+    fixed = None if callable(plan) else (plan if plan is not None else template("ioniq5", base))
     done = 0
     pack = first_pack
     while done < n_frames:
         pack_seed = seed * 1000 + pack
         rng = np.random.default_rng([seed, pack, 99])
-        world = World.from_plan(spec, plan, seed=pack_seed)
+        plan_k = fixed if fixed is not None else plan(pack_seed)
+        spec = cell_for_plan(base, plan_k)
+        world = World.from_plan(spec, plan_k, seed=pack_seed)
         if rng.random() < cover_off_fraction:
             world.remove_cover(force=True)
         with TwinCamera(spec, world, seed=pack_seed) as cam:

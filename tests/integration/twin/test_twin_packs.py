@@ -95,3 +95,13 @@ def test_frames_of_a_layout_are_labelled() -> None:
     labels = {lab for f in frames for lab in f.labels}
     assert len(frames) == 4 and labels and labels <= {"bolt", "screw", "nut"}
     assert sum(len(f.labels) for f in frames) >= 4
+
+
+def test_frames_can_draw_a_new_pack_model_per_pack() -> None:
+    from rapid.plan.templates.packs import generic_plan
+
+    frames = list(
+        twin_frames(4, seed=1, plan=generic_plan, views_per_pack=2, cover_off_fraction=0.0)
+    )
+    assert [f.seed for f in frames] == [1000, 1000, 1001, 1001]
+    assert sum(len(f.labels) for f in frames) >= 2
