@@ -119,6 +119,9 @@ def twin_session(
                 plan = ioniq5(spec)
             store.import_plan(plan, source="template", actor="session")
         plan_now = store.export_plan()
+        from rapid.plan.pack import cell_for_plan
+
+        spec = cell_for_plan(spec, plan_now)  # the pack's outline; the cell's placement
         cell_kw.setdefault("removed", [p.id for p in store.parts(state="removed")])
         cell = build_twin_cell(spec, plan_now, seed=seed, world_config=world_config, **cell_kw)
     except BaseException:
