@@ -34,6 +34,9 @@ __all__ = [
     "METRIC_COARSE_PITCH_M",
     "nominal_height_m",
     "NOMINAL_HEIGHT_M",
+    "LOOK_THREAD",
+    "thread_scale",
+    "scaled",
 ]
 
 ShapeKind = Literal["box", "cylinder", "hex"]
@@ -485,3 +488,44 @@ def thread_for(label: str) -> ThreadSpec | None:
 def class_label_of(look: str) -> str | None:
     """The detector class of a look (`"large screw"` -> `"bolt"`), None if it is no class."""
     return CLASS_LABELS.get(look)
+
+
+LOOK_THREAD: dict[str, str] = {
+    "nut": "M8",
+    "screw": "M6",
+    "bolt": "M10",
+    "large screw": "M10",
+}
+"""The thread size each fastener look is drawn at (its head sizes are that thread's)."""
+
+_THREAD_DIAMETER_M = {"M6": 0.006, "M8": 0.008, "M10": 0.010, "M12": 0.012, "M14": 0.014}
+
+
+def thread_scale(look: str, thread: str | None) -> float:
+    """How much larger than drawn a look's head is at `thread` (heads scale with the thread's
+    diameter: an M6 flange nut is 0.75 of the M8 one); 1 when either is unknown."""
+    base = LOOK_THREAD.get(look)
+    if base is None or thread is None or thread not in _THREAD_DIAMETER_M:
+        return 1.0
+    return _THREAD_DIAMETER_M[thread] / _THREAD_DIAMETER_M[base]
+
+
+def scaled(look: Appearance, k: float) -> Appearance:
+    """The same look `k` times as large (every shape's size and place, the radius, the height)."""
+    if k == 1.0:
+        return look
+
+    def shape(sh: Shape) -> Shape:
+        size = tuple(float(v) * k for v in sh.size)
+        pos = tuple(float(v) * k for v in sh.pos)
+        return Shape(sh.kind, size, pos, sh.rgba, sh.finish, sh.yaw_rad)
+
+    return Appearance(
+        look.label,
+        tuple(shape(sh) for sh in look.body),
+        tuple(shape(sh) for sh in look.seat),
+        radius_m=look.radius_m * k,
+        height_m=look.height_m * k,
+        yaw_rad=look.yaw_rad,
+        tags=dict(look.tags),
+    )

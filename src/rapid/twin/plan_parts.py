@@ -27,6 +27,7 @@ from rapid.twin.appearance import (
     ThreadSpec,
     nominal_height_m,
     thread_for,
+    thread_scale,
 )
 from rapid.twin.cover import FLANGE_WIDTH_M
 from rapid.twin.world import NominalPart
@@ -106,6 +107,7 @@ def nominal_parts(spec: CellSpec, plan, *, seed: int = 0) -> list[NominalPart]:
                     under_cover=under,
                     look=look,
                     thread=_thread(part, look),
+                    scale=_scale(part, look),
                 )
             )
         elif under is False:
@@ -120,7 +122,7 @@ def nominal_parts(spec: CellSpec, plan, *, seed: int = 0) -> list[NominalPart]:
         out.append(
             NominalPart(
                 part.id, part.label, T, step.id, under_cover=False, look=look,
-                thread=_thread(part, look),
+                thread=_thread(part, look), scale=_scale(part, look),
             )
         )  # fmt: skip
     return out + interior_layout(spec, unposed, getattr(plan, "pack", None))
@@ -140,6 +142,13 @@ def _mirror_slot(spec: CellSpec, siblings: list[NominalPart]) -> np.ndarray | No
             best, best_d = m, d
     del spec
     return best
+
+
+def _scale(part, look: str) -> float:
+    """The look's size for the plan's thread size (1: no thread given, or the look's own)."""
+    fastener = getattr(part, "fastener", None)
+    thread = getattr(getattr(fastener, "thread", None), "value", None)
+    return thread_scale(look, thread)
 
 
 def _thread(part, look: str) -> ThreadSpec | None:

@@ -47,6 +47,7 @@ from rapid.twin.appearance import (
     ThreadSpec,
     appearance_for,
     class_label_of,
+    scaled,
     thread_for,
 )
 from rapid.twin.cover import CoverGeometry, cover_geometry
@@ -96,7 +97,8 @@ class NominalPart:
     frame) and its step. `under_cover`: the part is inside the pack, hidden until the cover is off
     (None: decided from the cover's geometry). `look`: the appearance to draw
     (`rapid.twin.appearance.APPEARANCE_LABELS`; None: the label). `thread`: overrides the look's
-    thread (e.g. from the plan's fastener details). `size_m`: footprint for sized looks (modules)."""
+    thread (e.g. from the plan's fastener details). `size_m`: footprint for sized looks (modules).
+    `scale`: the look drawn this much larger (a fastener of another thread size than the look's)."""
 
     part_id: str
     label: str
@@ -106,6 +108,7 @@ class NominalPart:
     look: str | None = None
     thread: ThreadSpec | None = None
     size_m: tuple[float, float] | None = None
+    scale: float = 1.0
 
     @property
     def look_name(self) -> str:
@@ -379,6 +382,7 @@ class World:
         if under is None:
             under = self._cover_geometry.is_under(T_nominal[:3, 3])
         appearance = appearance_for(look, _rng(self.seed, "look", part.part_id), size_m=part.size_m)
+        appearance = scaled(appearance, part.scale)
         if not under:
             # a part the plan puts inside the cover's sheet (a pose taken from its hole, say)
             # sits on the sheet: its top one part-height above the surface

@@ -105,3 +105,14 @@ def test_frames_can_draw_a_new_pack_model_per_pack() -> None:
     )
     assert [f.seed for f in frames] == [1000, 1000, 1001, 1001]
     assert sum(len(f.labels) for f in frames) >= 2
+
+
+def test_fastener_heads_follow_their_thread_size() -> None:
+    plan = template("long_recessed")  # M8 stud nuts on the rim, M6 nuts in the channel
+    spec = cell_for_plan(CellSpec.default(), plan)
+    parts = World.from_plan(spec, plan, seed=0).ground_truth().parts
+    rim = [p.appearance.radius_m for pid, p in parts.items() if "stud_nut" in pid]
+    channel = [p.appearance.radius_m for pid, p in parts.items() if "channel_nut" in pid]
+    assert np.median(channel) == pytest.approx(0.75 * np.median(rim), rel=0.02)
+    ioniq = World.from_plan(CellSpec.default(), ioniq5()).ground_truth().parts
+    assert ioniq["s02.nut01"].appearance.radius_m == pytest.approx(np.median(rim), rel=0.02)
