@@ -75,6 +75,9 @@ def _snapshot(args: argparse.Namespace) -> int:
         from rapid.plan.templates import ioniq5
 
         plan = ioniq5(spec)
+    from rapid.plan.pack import cell_for_plan
+
+    spec = cell_for_plan(spec, plan)  # the views follow the pack's outline
     world = World.from_plan(
         spec, plan, seed=args.seed, config=WorldConfig(cover_on=not args.no_cover)
     )
