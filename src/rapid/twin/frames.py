@@ -62,8 +62,11 @@ def random_pack_view(
     height_m: tuple[float, float] = (0.32, 0.56),
     max_tilt_rad: float = math.radians(22.0),
     edge_bias: float = 0.7,
+    surface_z=None,
 ) -> np.ndarray:
-    """A random `T_world_camera` looking down at the pack (biased to the fastener-rich rim)."""
+    """A random `T_world_camera` looking down at the pack (biased to the fastener-rich rim),
+    `height_m` above the point it looks at: on the pack's top (`spec.battery.size_m[2]`), or at
+    `surface_z(x, y)` there (a pack description's cover profile; None off the pack)."""
     L, W, H = spec.battery.size_m
     if rng.random() < edge_bias:  # the perimeter flange, where the cover fasteners are
         side = int(rng.integers(4))
@@ -83,7 +86,8 @@ def random_pack_view(
     z_axis = np.array(
         [math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), -math.cos(tilt)]
     )
-    target = np.array([x, y, H])
+    z = surface_z(float(x), float(y)) if surface_z is not None else None
+    target = np.array([x, y, H if z is None else z])
     eye = target - z_axis * (h / math.cos(tilt))
     yaw = rng.uniform(0, 2 * math.pi)
     up = np.array([math.cos(yaw), math.sin(yaw), 0.0])
@@ -167,10 +171,14 @@ def twin_frames(
         world = World.from_plan(spec, plan_k, seed=pack_seed)
         if rng.random() < cover_off_fraction:
             world.remove_cover(force=True)
+        pk = plan_k.pack
+        # a profiled cover (a flange or panels of their own height): look from above the surface
+        profiled = pk is not None and (pk.cover.flange_z_m is not None or pk.cover.panels)
+        surface = pk.surface_z if profiled else None
         with TwinCamera(spec, world, seed=pack_seed) as cam:
             truth = world.ground_truth()
             for _ in range(min(views_per_pack, n_frames - done)):
-                T = random_pack_view(spec, rng)
+                T = random_pack_view(spec, rng, surface_z=surface)
                 cap = cam.render_truth_from(T)
                 boxes, labels, pids, ign_boxes, ign_labels, ign_pixels = _boxes(
                     cap.view, truth, T, cam.intrinsics, min_pixels, min_visible_fraction
