@@ -341,7 +341,7 @@ def run_vision_bench(
         mem = _Recording(rule=settings.rule, merge_distance_m=settings.merge_distance_m)
         sprog = progress_factory("scan views", 0) if progress_factory else None
         from rapid.cell.spec import CellSpec
-        from rapid.plan.pack import cell_for_plan
+        from rapid.plan.pack_cell import cell_for_plan
         from rapid.plan.templates import template
         from rapid.twin.world import World
 

@@ -8,7 +8,8 @@ later steps' parts where they are known, and the module grid inside. It belongs 
 to the cell: a plan carries it (`Plan.pack`), `rapid plan new --pack pack.toml` expands it into a
 plan (`rapid.plan.templates.packs.plan_from_pack`), and the cell keeps only where the pack lies on
 its table (`cell.toml`'s `battery.placement`). `cell_for_pack(spec, pack)` is the cell with this
-pack's outline for the code that sizes things from `spec.battery` (scan views, collision box).
+pack's outline for the code that sizes things from `spec.battery` (scan views, collision box;
+`rapid.plan.pack_cell`).
 
 Frame: the cell's `battery` frame (origin at the centre of the pack's footprint on the table, x
 along its length, z up). Heights are z in that frame, i.e. above the table's top. Units: SI.
@@ -49,9 +50,6 @@ __all__ = [
     "Interior",
     "PackDescription",
     "MIN_FASTENER_SPACING_M",
-    "FASTENER_STEP_ORDER",
-    "cell_for_pack",
-    "cell_for_plan",
 ]
 
 PACK_FORMAT = "rapid.pack/1"
@@ -299,9 +297,6 @@ class Interior(_Model):
     depth_m: Annotated[float, Field(gt=0, le=0.5, allow_inf_nan=False)] = 0.06
 
 
-FASTENER_STEP_ORDER = "fastener groups name steps before the one that removes the cover"
-
-
 class PackDescription(_Model):
     """One pack model (see the module docstring)."""
 
@@ -324,6 +319,8 @@ class PackDescription(_Model):
 
     @model_validator(mode="after")
     def _cross_check(self) -> PackDescription:
+        from rapid.plan.pack_checks import pack_problems
+
         problems = pack_problems(self)
         if problems:
             path, msg = problems[0]
@@ -425,223 +422,3 @@ def _positions(pack: PackDescription, group) -> list[tuple[float, float]]:
         for t in _spread(group.corner_m, L - group.corner_m, counts[s]):
             out.append((x0 + ux * t, y0 + uy * t))
     return out
-
-
-def pack_problems(pack: PackDescription) -> list[tuple[str, str]]:
-    """Rules across fields, as (JSON path, message) pairs; empty when the description is
-    consistent."""
-    problems: list[tuple[str, str]] = []
-    hx, hy, H = 0.5 * pack.outline.length_m, 0.5 * pack.outline.width_m, pack.outline.height_m
-    c = pack.cover
-    for name in ("top_z_m", "flange_z_m"):
-        v = getattr(c, name)
-        if v is not None and v > H + 1e-9:
-            problems.append((f"cover.{name}", f"{v} m is above the outline's height {H} m"))
-    if c.flange_width_m is not None and c.flange_width_m >= min(hx, hy):
-        problems.append(
-            ("cover.flange_width_m", f"{c.flange_width_m} m leaves no panel inside the flange")
-        )
-    for i, panel in enumerate(c.panels):
-        if not panel.region.within(hx, hy):
-            problems.append(
-                (
-                    f"cover.panels[{i}].region",
-                    f"reaches outside the outline (|x| <= {hx} m, |y| <= {hy} m)",
-                )
-            )
-        if panel.top_z_m > H + 1e-9:
-            problems.append(
-                (
-                    f"cover.panels[{i}].top_z_m",
-                    f"{panel.top_z_m} m is above the outline's height {H} m",
-                )
-            )
-        if panel.kind == PanelKind.RAISED and panel.top_z_m <= pack.top_z_m:
-            problems.append(
-                (
-                    f"cover.panels[{i}].top_z_m",
-                    f"a raised panel at {panel.top_z_m} m is not above the main panel's top {pack.top_z_m} m",
-                )
-            )
-        if panel.kind == PanelKind.RECESS and panel.top_z_m >= pack.top_z_m:
-            problems.append(
-                (
-                    f"cover.panels[{i}].top_z_m",
-                    f"a recess at {panel.top_z_m} m is not below the main panel's top {pack.top_z_m} m",
-                )
-            )
-    types: dict[str, int] = {}
-    for i, t in enumerate(pack.fastener_types):
-        if t.name in types:
-            problems.append(
-                (
-                    f"fastener_types[{i}].name",
-                    f"duplicate type '{t.name}' (first at fastener_types[{types[t.name]}])",
-                )
-            )
-        else:
-            types[t.name] = i
-    steps: dict[str, int] = {}
-    for i, s in enumerate(pack.steps):
-        if s.id in steps:
-            problems.append(
-                (f"steps[{i}].id", f"duplicate step id '{s.id}' (first at steps[{steps[s.id]}])")
-            )
-        else:
-            steps[s.id] = i
-        for j, part in enumerate(s.parts):
-            if part.fastener_type is not None and part.fastener_type not in types:
-                problems.append(
-                    (
-                        f"steps[{i}].parts[{j}].fastener_type",
-                        f"unknown type '{part.fastener_type}'; types are {list(types)}",
-                    )
-                )
-    covers = [i for i, s in enumerate(pack.steps) if s.removes_cover]
-    for i in covers[1:]:
-        problems.append(
-            (f"steps[{i}].removes_cover", f"the cover is removed once, by steps[{covers[0]}]")
-        )
-    cover_at = covers[0] if covers else None
-    bad_group: set[int] = set()
-    for g, group in enumerate(pack.fasteners):
-        names = [group.type] if group.type is not None else group.types
-        for j, name in enumerate(names):
-            if name not in types:
-                where = (
-                    f"fasteners[{g}].type"
-                    if group.type is not None
-                    else f"fasteners[{g}].types[{j}]"
-                )
-                problems.append((where, f"unknown fastener type '{name}'; types are {list(types)}"))
-                bad_group.add(g)
-        if group.step not in steps:
-            problems.append(
-                (f"fasteners[{g}].step", f"unknown step '{group.step}'; steps are {list(steps)}")
-            )
-        elif cover_at is not None and steps[group.step] >= cover_at:
-            problems.append(
-                (
-                    f"fasteners[{g}].step",
-                    f"step '{group.step}' is not before the step that removes the cover ('{pack.steps[cover_at].id}'): "
-                    "the fastener groups are on the cover",
-                )
-            )
-        if isinstance(group, GridPattern) and not group.region.within(hx, hy):
-            problems.append(
-                (
-                    f"fasteners[{g}].region",
-                    f"reaches outside the outline (|x| <= {hx} m, |y| <= {hy} m)",
-                )
-            )
-            bad_group.add(g)
-        elif isinstance(group, PointsPattern):
-            for k, (x, y) in enumerate(group.points):
-                if abs(x) > hx or abs(y) > hy:
-                    problems.append(
-                        (
-                            f"fasteners[{g}].points[{k}]",
-                            f"({x}, {y}) m lies outside the outline (|x| <= {hx} m, |y| <= {hy} m)",
-                        )
-                    )
-                    bad_group.add(g)
-        elif isinstance(group, RimPattern):
-            if group.inset_m >= min(hx, hy):
-                problems.append(
-                    (f"fasteners[{g}].inset_m", f"{group.inset_m} m is past the pack's centre line")
-                )
-                bad_group.add(g)
-            elif not _positions(pack, group):
-                problems.append(
-                    (f"fasteners[{g}].corner_m", "leaves no room for a fastener on any side")
-                )
-                bad_group.add(g)
-    # fasteners too close to each other: one problem per offending fastener, naming the first
-    pts: list[tuple[str, float, float]] = []
-    for g, group in enumerate(pack.fasteners):
-        if g in bad_group:
-            continue
-        for k, (x, y) in enumerate(_positions(pack, group)):
-            where = _fastener_path(group, g, k)
-            clash = next(
-                (p for p, px, py in pts if math.hypot(px - x, py - y) < MIN_FASTENER_SPACING_M),
-                None,
-            )
-            if clash is not None:
-                problems.append(
-                    (
-                        where,
-                        f"fastener at ({x:.3f}, {y:.3f}) m is within {MIN_FASTENER_SPACING_M * 1e3:.0f} mm of {clash}",
-                    )
-                )
-            else:
-                pts.append((where, x, y))
-        if len(pts) > 5000:
-            problems.append((f"fasteners[{g}]", "more than 5000 fasteners on one pack"))
-            break
-    return problems
-
-
-def _fastener_path(group, g: int, k: int) -> str:
-    if isinstance(group, PointsPattern):
-        return f"fasteners[{g}].points[{k}]"
-    return f"fasteners[{g}] (fastener {k})"
-
-
-def cell_for_pack(spec, pack: PackDescription | None):
-    """The cell `spec` with this pack's outline, model, mass and voltage in `spec.battery` (the
-    placement and the table stay the cell's); `spec` itself when `pack` is None or already agrees.
-    The code that sizes things from `spec.battery` (scan views, the collision model's pack box,
-    the report's cover map) then follows the pack."""
-    if pack is None:
-        return spec
-    b = spec.battery
-    update = {"size_m": pack.outline.size_m, "model": pack.id}
-    if pack.mass_kg is not None:
-        update["mass_kg"] = pack.mass_kg
-    if pack.voltage_v is not None:
-        update["voltage_v"] = pack.voltage_v
-    if all(getattr(b, k) == v for k, v in update.items()):
-        return spec
-    return spec.model_copy(update={"battery": b.model_copy(update=update)})
-
-
-def cell_for_plan(spec, plan):
-    """`cell_for_pack(spec, plan.pack)` (a plan without a pack description: `spec`)."""
-    return cell_for_pack(spec, getattr(plan, "pack", None))
-
-
-def cover_collision_boxes(
-    pack: PackDescription,
-) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
-    """The cover's height profile as boxes for a collision model: (centre, half extents) in the
-    battery frame [m]. The footprint is cut at every edge of the flange band and of the panels, so
-    each cell has one height (`surface_z` at its centre); each box runs from 12 mm (the cover's
-    thickness in `rapid.cell.mjcf`) below the lowest level up to its cell's height. The cell's
-    collision model draws the cover as one box at the outline's height; a pack with fasteners on a
-    lower flange or in a recess needs these instead (exact for the rectangles of a description)."""
-    hx, hy = 0.5 * pack.outline.length_m, 0.5 * pack.outline.width_m
-    xs, ys = {-hx, hx}, {-hy, hy}
-    fw = pack.cover.flange_width_m
-    if fw is not None:
-        xs |= {-hx + fw, hx - fw}
-        ys |= {-hy + fw, hy - fw}
-    for p in pack.cover.panels:
-        xs |= {max(-hx, p.region.x_min), min(hx, p.region.x_max)}
-        ys |= {max(-hy, p.region.y_min), min(hy, p.region.y_max)}
-    xs_, ys_ = sorted(xs), sorted(ys)
-    cells = []
-    for x0, x1 in zip(xs_[:-1], xs_[1:], strict=True):
-        for y0, y1 in zip(ys_[:-1], ys_[1:], strict=True):
-            if x1 - x0 < 1e-6 or y1 - y0 < 1e-6:
-                continue
-            z = pack.surface_z(0.5 * (x0 + x1), 0.5 * (y0 + y1))
-            cells.append((x0, x1, y0, y1, float(z)))
-    base = min(c[4] for c in cells) - 0.012
-    return [
-        (
-            (0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (base + z)),
-            (0.5 * (x1 - x0), 0.5 * (y1 - y0), 0.5 * (z - base)),
-        )
-        for x0, x1, y0, y1, z in cells
-    ]

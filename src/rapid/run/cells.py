@@ -119,7 +119,7 @@ def twin_session(
                 plan = ioniq5(spec)
             store.import_plan(plan, source="template", actor="session")
         plan_now = store.export_plan()
-        from rapid.plan.pack import cell_for_plan
+        from rapid.plan.pack_cell import cell_for_plan
 
         spec = cell_for_plan(spec, plan_now)  # the pack's outline; the cell's placement
         cell_kw.setdefault("removed", [p.id for p in store.parts(state="removed")])

@@ -24,7 +24,7 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.errors import ConfigError, PlanError
 from rapid.plan.models import Plan
-from rapid.plan.pack import cell_for_plan
+from rapid.plan.pack_cell import cell_for_plan
 
 __all__ = ["JobOptions", "demo_options", "run_job", "load_job_plan", "check_plan_for_cell"]
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rapid.cell.spec import CellSpec
-from rapid.plan.pack import cell_for_plan
+from rapid.plan.pack_cell import cell_for_plan
 from rapid.plan.templates import template
 from rapid.twin.camera import TwinCamera
 from rapid.twin.world import World

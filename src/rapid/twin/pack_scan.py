@@ -14,7 +14,7 @@ from collections.abc import Callable
 from rapid.cell.spec import CellSpec
 from rapid.perception.detector import Detector
 from rapid.perception.pipeline import ScanReport, ScanSettings, scan_pack
-from rapid.plan.pack import cell_for_plan
+from rapid.plan.pack_cell import cell_for_plan
 from rapid.plan.templates import template
 from rapid.twin.camera import TwinCamera
 from rapid.twin.world import World

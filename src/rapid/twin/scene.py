@@ -131,7 +131,7 @@ class TwinScene:
     # ---- construction -----------------------------------------------------------------------
     def _base_spec(self) -> mujoco.MjSpec:
         from rapid.cell.mjcf import build_cell_mjcf
-        from rapid.plan.pack import cell_for_pack
+        from rapid.plan.pack_cell import cell_for_pack
 
         # the table under this pack: sized from its outline (the placement is the cell's)
         cell = cell_for_pack(self.spec, self.world.pack)

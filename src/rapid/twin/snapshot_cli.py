@@ -75,7 +75,7 @@ def _snapshot(args: argparse.Namespace) -> int:
         from rapid.plan.templates import ioniq5
 
         plan = ioniq5(spec)
-    from rapid.plan.pack import cell_for_plan
+    from rapid.plan.pack_cell import cell_for_plan
 
     spec = cell_for_plan(spec, plan)  # the views follow the pack's outline
     world = World.from_plan(

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rapid.cell.spec import CellSpec
-from rapid.plan.pack import cell_for_plan
+from rapid.plan.pack_cell import cell_for_plan
 from rapid.plan.templates import ioniq5, template
 from rapid.twin.frames import twin_frames
 from rapid.twin.scene import SceneOptions, TwinScene

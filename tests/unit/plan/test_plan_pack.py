@@ -23,12 +23,8 @@ from rapid.plan.io import (
     pack_from_dict,
     plan_from_dict,
 )
-from rapid.plan.pack import (
-    MIN_FASTENER_SPACING_M,
-    cell_for_pack,
-    cell_for_plan,
-    cover_collision_boxes,
-)
+from rapid.plan.pack import MIN_FASTENER_SPACING_M
+from rapid.plan.pack_cell import cell_for_pack, cell_for_plan, cover_collision_boxes
 from rapid.plan.schema import pack_json_schema, plan_json_schema
 from rapid.plan.templates import LAYOUTS, ioniq5, plan_for, plan_from_pack, template
 from rapid.plan.templates.packs import generic_pack, layout_pack
