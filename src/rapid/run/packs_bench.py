@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rapid.errors import RapidError
+
 __all__ = ["PackTrial", "pack_trial", "run_packs_bench"]
 
 
@@ -151,7 +153,10 @@ def run_packs_bench(
     rows = []
     for path in plan_paths:
         for seed in seeds:
-            row = pack_trial(PackTrial(path, seed, steps, strategy, max_parts))
+            try:
+                row = pack_trial(PackTrial(path, seed, steps, strategy, max_parts))
+            except RapidError as exc:  # the job refused: a row that says why, and go on
+                row = {"plan": path, "pack": Path(path).stem, "seed": seed, "error": str(exc)}
             rows.append(row)
             if progress:
                 progress(row)

@@ -59,6 +59,9 @@ def _bench(args: argparse.Namespace) -> int:
             paths.append(str(path))
 
         def show(r: dict) -> None:
+            if "error" in r:
+                console.print(f"{r['pack']} seed {r['seed']}: refused: {r['error']}")
+                return
             console.print(
                 f"{r['pack']} seed {r['seed']}: {r['removed_by_robot']}/{r['fasteners']} removed "
                 f"by the robot ({r['truth_removed']} in truth), {r['false_successes']} false "
@@ -76,11 +79,13 @@ def _bench(args: argparse.Namespace) -> int:
             json_path=args.json,
             progress=show,
         )
-    n = sum(r["fasteners"] for r in rows)
-    removed = sum(r["removed_by_robot"] for r in rows)
+    done = [r for r in rows if "error" not in r]
+    n = sum(r["fasteners"] for r in done)
+    removed = sum(r["removed_by_robot"] for r in done)
     console.print(
         f"all: {removed}/{n} = {removed / max(n, 1):.2%} removed by the robot, "
-        f"{sum(r['false_successes'] for r in rows)} false successes, "
-        f"{sum(r['tcp_outside_envelope'] for r in rows)} TCP samples outside the envelope"
+        f"{sum(r['false_successes'] for r in done)} false successes, "
+        f"{sum(r['tcp_outside_envelope'] for r in done)} TCP samples outside the envelope"
+        + (f"; {len(rows) - len(done)} job(s) refused" if len(done) < len(rows) else "")
     )
-    return 0
+    return 0 if len(done) == len(rows) else 1
