@@ -43,8 +43,9 @@ def _dataset(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from rapid.campaign.options import campaign_options
-    from rapid.twin.dataset import write_dataset, write_twin_split
+    from rapid.twin.dataset import pack_models, write_dataset, write_twin_split
 
+    pack_models(args.twin_packs)  # a bad --twin-packs is one error before anything is written
     campaign = campaign_options(args, "dataset", default_path=Path(args.out) / ".campaign.jsonl")
     summary = write_dataset(args.out, scenes=args.scenes, views=args.views, seed=args.seed,
                             val_frames=args.val_frames if args.scenes else 0,
@@ -58,9 +59,11 @@ def _dataset(args: argparse.Namespace) -> int:
             max(4, args.twin_frames // 16) if args.twin_val_frames is None else args.twin_val_frames
         )
         n_twin = write_twin_split(args.out, args.twin_frames, seed=twin_seed, split="train",
-                                  progress=progress_bar("twin frames", args.twin_frames))  # fmt: skip
+                                  progress=progress_bar("twin frames", args.twin_frames),
+                                  packs=args.twin_packs)  # fmt: skip
         if val_n:
-            write_twin_split(args.out, val_n, seed=val_seed, split="val", tiles=args.tiled_val)
+            write_twin_split(args.out, val_n, seed=val_seed, split="val", tiles=args.tiled_val,
+                             packs=args.twin_packs)  # fmt: skip
     print(
         f"wrote {summary.n_train_images + n_twin} training tiles ({n_twin} from the twin), "
         f"{summary.n_val_images} validation frames to {args.out} (seed {args.seed})"
@@ -196,6 +199,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--twin-val-frames", type=int, default=None,
                    help="twin validation frames (default twin frames / 16, at least 4)")  # fmt: skip
     d.add_argument("--twin-val-seed", type=int, default=None, help="default seed + 2")
+    d.add_argument(
+        "--twin-packs",
+        default=None,
+        help="pack models of the twin frames: generic (a generated pack per pack seed), mixed "
+        "(Ioniq 5 and generated in turn), or a template / pack file (default: the Ioniq 5)",
+    )
     d.add_argument("--tiled-val", action="store_true",
                    help="twin validation frames as tiles (the training scale) instead of whole frames")  # fmt: skip
     from rapid.campaign.options import add_campaign_options

@@ -31,6 +31,7 @@ __all__ = [
     "SceneJob",
     "render_scene",
     "write_twin_split",
+    "pack_models",
     "tile_boxes",
     "render_test_frames",
     "write_mix",
@@ -254,6 +255,23 @@ def write_dataset(
     )
 
 
+def pack_models(packs: str | None):
+    """The pack models of a training set's twin frames: None (the Ioniq 5), `generic` (a new
+    generated pack per pack seed: sizes, cover profiles, materials and colours, fastener layouts
+    and mixes all vary), `mixed` (the Ioniq 5 and generated packs in turn), or one model
+    (`rapid.plan.templates.plan_for`: a template, `generic:S`, a pack or plan file)."""
+    if packs is None:
+        return None
+    from rapid.plan.templates import ioniq5, plan_for
+    from rapid.plan.templates.packs import generic_plan
+
+    if packs == "generic":
+        return generic_plan
+    if packs == "mixed":
+        return lambda s: ioniq5() if s % 2 == 0 else generic_plan(s)
+    return plan_for(packs)
+
+
 def write_twin_split(
     out_dir: str | Path,
     n_frames: int,
@@ -262,9 +280,11 @@ def write_twin_split(
     tiles: bool = True,
     empty_tile_keep: float = 0.15,
     progress: Callable[[int, int], None] | None = None,
+    packs: str | None = None,
 ) -> int:
     """Add `n_frames` twin-rendered frames (`rapid.perception.twin_frames`) to `split`, as tiles
-    (training) or whole frames (val / test); returns the number of images written."""
+    (training) or whole frames (val / test); returns the number of images written. `packs`: the
+    pack models drawn (`pack_models`; None: the Ioniq 5 only)."""
     from rapid.twin.frames import twin_frames
 
     out = Path(out_dir)
@@ -272,7 +292,7 @@ def write_twin_split(
     (out / "labels" / split).mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed + 31)
     n = 0
-    for k, f in enumerate(twin_frames(n_frames, seed)):
+    for k, f in enumerate(twin_frames(n_frames, seed, plan=pack_models(packs))):
         H, W = f.colour.shape[:2]
         name = f"twin{seed:03d}_{k:05d}"
         if not tiles:

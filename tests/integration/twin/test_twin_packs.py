@@ -116,3 +116,15 @@ def test_fastener_heads_follow_their_thread_size() -> None:
     assert np.median(channel) == pytest.approx(0.75 * np.median(rim), rel=0.02)
     ioniq = World.from_plan(CellSpec.default(), ioniq5()).ground_truth().parts
     assert ioniq["s02.nut01"].appearance.radius_m == pytest.approx(np.median(rim), rel=0.02)
+
+
+def test_a_training_split_from_generated_packs(tmp_path) -> None:
+    from rapid.errors import PlanError
+    from rapid.twin.dataset import pack_models, write_twin_split
+
+    n = write_twin_split(tmp_path, 2, seed=5, split="val", tiles=False, packs="generic")
+    assert n == 2 and len(list((tmp_path / "labels" / "val").glob("*.txt"))) == 2
+    assert pack_models("mixed")(4).pack.id == "hyundai_ioniq5"
+    assert pack_models("mixed")(5).pack.id == "generic_5"
+    with pytest.raises(PlanError, match="no template"):
+        pack_models("leaf")
