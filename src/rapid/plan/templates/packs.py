@@ -55,7 +55,7 @@ _TYPES = {
     # kind: (thread, drive, torque [N m]) of the generic pack's fastener types
     "screw": ("M6", "hex_socket", 10.0),
     "nut": ("M8", "hex", 25.0),
-    "bolt": ("M10", "hex", 49.0),
+    "bolt": ("M8", "hex", 25.0),
 }
 
 
@@ -203,7 +203,7 @@ def generic_pack(
     above the flange; `inner_rows` x `inner_columns` fasteners on the panel (cross-member rows);
     `mix` the shares of screws, nuts and bolts; a raised panel per `panel_heights_m` entry (its
     height above the main panel), in bands across the pack; optionally a recessed channel along
-    the middle. Screws M6 hex socket 10 N m, nuts M8 25 N m, bolts M10 49 N m.
+    the middle. Screws M6 hex socket 10 N m, nuts M8 25 N m, M8 hex flange bolts 25 N m.
     """
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 15])
 
