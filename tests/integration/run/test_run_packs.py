@@ -23,7 +23,8 @@ def test_run_on_a_named_layout_removes_what_it_records(tmp_path: Path) -> None:
     assert row["false_successes"] == 0
     assert row["tcp_samples"] > 100 and row["tcp_outside_envelope"] == 0
     report = json.loads((tmp_path / "run" / "report.json").read_text())
-    assert report["plan_id"] == plan.id and report["fasteners"] == 3
+    assert report["plan_id"] == plan.id  # the report counts the whole step: 3 of its 64
+    assert report["fasteners"] == plan.step("s01").count() == 64
 
 
 def test_bench_packs_refuses_an_unknown_pack_before_running(capsys) -> None:
