@@ -48,6 +48,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "rapid.agent.cli",
     "rapid.run.cli",
     "rapid.hmi.cli",
+    "rapid.run.packs_cli",
 )
 
 
