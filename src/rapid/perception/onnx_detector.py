@@ -175,4 +175,3 @@ def _threads_from_env() -> int | None:
     if not raw.isdigit() or int(raw) < 1:
         raise ConfigError(f"{INFERENCE_THREADS_ENV} must be a positive integer, got {raw!r}")
     return int(raw)
-
