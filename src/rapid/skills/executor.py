@@ -13,6 +13,11 @@ Resuming: `run()` first recovers the store (`Store.recover_interrupted`: an atte
 back to pending, a run left running becomes interrupted), then skips every part already removed, so
 a confirmed removal is never attempted again and no record is lost. Pause / resume / stop go
 through `session.control` (the progress bar shows the state).
+
+A device fault (`rapid.skills.device_guard`, installed by the main job): the guard has stopped the
+moving devices; the part in progress goes back to pending, and the run is recorded `paused` with
+the fault (`run.paused` event: device, endpoint, call, message); `report.fault` holds it. A later
+run (`rapid run --resume`) closes the paused run (`interrupted`) and continues the plan.
 """
 
 from __future__ import annotations
@@ -21,8 +26,10 @@ from dataclasses import dataclass, field
 
 from rapid.plan.models import Actor
 from rapid.skills.control import StopRequested
+from rapid.skills.device_guard import DeviceFaultStop
 from rapid.skills.removal import ProgressEvent, RemovalProgress
 from rapid.skills.results import RemovalOutcome, Strategy
+from rapid.skills.review import StepReview
 from rapid.skills.safety import SafetyRefused
 
 __all__ = ["Executor", "ExecutionReport", "StepReport"]
@@ -51,11 +58,14 @@ class ExecutionReport:
     recovered: list[str] = field(default_factory=list)
     sim_time_s: float = 0.0
     scan: dict | None = None
+    fault: dict | None = None
+    """The device fault that paused the run (`FaultRecord.as_dict`), None when none did."""
 
     def as_dict(self) -> dict:
         return {
             "run_id": self.run_id,
             "status": self.status,
+            "fault": self.fault,
             "sim_time_s": round(self.sim_time_s, 2),
             "recovered_after_crash": self.recovered,
             "scan": self.scan,
@@ -69,6 +79,8 @@ class Executor:
 
     scan: scan before a vision-based step when some of its fasteners lack a vision pose.
     progress: show a progress bar (rich) on the terminal.
+    review: the operator reviews each robot step after its scan (`rapid.skills.review`): the
+    step starts only once approved, on the fasteners approved; declined, the run stops there.
     """
 
     def __init__(
@@ -80,6 +92,7 @@ class Executor:
         scan: bool = True,
         progress: bool = True,
         max_parts: int | None = None,
+        review: StepReview | None = None,
     ) -> None:
         self.session = session
         self.strategy = Strategy(strategy)
@@ -87,6 +100,7 @@ class Executor:
         self.scan = scan
         self.progress = progress
         self.max_parts = max_parts
+        self.review = review
 
     def run(self) -> ExecutionReport:
         s = self.session
@@ -109,6 +123,9 @@ class Executor:
                 if report.steps[-1].status == "declined":
                     status = "stopped"
                     break
+        except DeviceFaultStop as exc:
+            status = "paused"
+            report.fault = exc.fault.as_dict()
         except StopRequested:
             status = "stopped"
         except SafetyRefused:
@@ -117,9 +134,14 @@ class Executor:
         finally:
             report.sim_time_s = s.cell.clock.now() - t0
             report.status = status
-            store.end_run(run_id, status, actor="executor",
-                          data={"sim_time_s": round(report.sim_time_s, 2)},
-                          sim_time_s=report.sim_time_s)  # fmt: skip
+            data = {"sim_time_s": round(report.sim_time_s, 2)}
+            if status == "paused":  # open until a resumed job closes it
+                store.set_run_status(run_id, "paused", actor="executor",
+                                     data={**data, "fault": report.fault},
+                                     sim_time_s=report.sim_time_s)  # fmt: skip
+            else:
+                store.end_run(run_id, status, actor="executor", data=data,
+                              sim_time_s=report.sim_time_s)  # fmt: skip
         return report
 
     # ---- one step -----------------------------------------------------------------------------
@@ -147,14 +169,27 @@ class Executor:
             others = [p for p in todo if not p.part.is_fastener]
             if self.scan and self.strategy != Strategy.TAUGHT:
                 # a pose from the template (even one the template calls "vision") is nominal:
-                # scan unless every fastener was registered by a scan of this store
+                # scan unless every fastener was registered by a scan of this store, or a scan
+                # of this store already looked for it and finished (a resumed job does not
+                # scan again what the interrupted one scanned: it would see another pack)
                 scanned = {e.part_id for e in store.events(plan_id=s.plan_id, kind="part.registered")
                            if e.actor == "scan"}  # fmt: skip
+                done = store.events(plan_id=s.plan_id, kind="skill.scan.done")
+                for e in done:
+                    scanned.update(e.data.get("parts", ()))
                 need = [p for p in fasteners if p.id not in scanned]
+                if any(e.data.get("step") == st.id for e in done):
+                    need = []  # this step's scan finished: what it did not see, it did not see
                 if need:
                     res = s.scan(step=st.id, parts=[p.id for p in fasteners])
                     report.scan = res.as_dict()
-            outcomes = self._remove(st, [p.id for p in fasteners])
+            ids = [p.id for p in fasteners]
+            if self.review is not None:
+                ids = self.review.wait_for_approval(st.id, ids, run_id=s.run_id)
+                if ids is None:
+                    rep.status = "declined"
+                    return rep
+            outcomes = self._remove(st, ids)
             report.outcomes.extend(outcomes)
             for o in outcomes:
                 if o.removed:

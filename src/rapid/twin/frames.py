@@ -1,8 +1,8 @@
 """Labelled frames rendered by the digital twin: training images and the held-out test set of
 `rapid bench vision`.
 
-Each frame comes from a seeded pack instance (`World.from_plan` on the Ioniq 5 template, the cover
-on or lifted off) seen by the twin's camera with its sensor model from a random pose over the pack.
+Each frame comes from a seeded pack instance (`World.from_plan` on the Ioniq 5 template or the
+plan given, the cover on or lifted off) seen by the twin's camera with its sensor model from a random pose over the pack.
 Boxes come from the renderer's segmentation, which is ground truth: this module is a dataset and
 benchmark tool, never used by the robot's own code. A part is labelled when it has a detector class
 (`PartTruth.class_label`), at least `min_pixels` visible pixels, and its visible box spans at
@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rapid.cell.spec import CellSpec
+from rapid.plan.pack_cell import cell_for_plan
 from rapid.plan.templates import template
 from rapid.twin.camera import TwinCamera
 from rapid.twin.world import World
@@ -61,8 +62,11 @@ def random_pack_view(
     height_m: tuple[float, float] = (0.32, 0.56),
     max_tilt_rad: float = math.radians(22.0),
     edge_bias: float = 0.7,
+    surface_z=None,
 ) -> np.ndarray:
-    """A random `T_world_camera` looking down at the pack (biased to the fastener-rich rim)."""
+    """A random `T_world_camera` looking down at the pack (biased to the fastener-rich rim),
+    `height_m` above the point it looks at: on the pack's top (`spec.battery.size_m[2]`), or at
+    `surface_z(x, y)` there (a pack description's cover profile; None off the pack)."""
     L, W, H = spec.battery.size_m
     if rng.random() < edge_bias:  # the perimeter flange, where the cover fasteners are
         side = int(rng.integers(4))
@@ -82,7 +86,8 @@ def random_pack_view(
     z_axis = np.array(
         [math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), -math.cos(tilt)]
     )
-    target = np.array([x, y, H])
+    z = surface_z(float(x), float(y)) if surface_z is not None else None
+    target = np.array([x, y, H if z is None else z])
     eye = target - z_axis * (h / math.cos(tilt))
     yaw = rng.uniform(0, 2 * math.pi)
     up = np.array([math.cos(yaw), math.sin(yaw), 0.0])
@@ -146,23 +151,34 @@ def twin_frames(
     min_pixels: int = MIN_LABEL_PIXELS,
     min_visible_fraction: float = 0.6,
     first_pack: int = 0,
+    plan=None,
 ) -> Iterator[TwinFrame]:
     """Yield `n_frames` labelled twin frames from packs seeded `seed * 1000 + k`, k from
-    `first_pack` (each pack's frames depend on (seed, k) only: a campaign renders packs apart)."""
-    spec = spec or CellSpec.default()
-    plan = template("ioniq5", spec)
+    `first_pack` (each pack's frames depend on (seed, k) only: a campaign renders packs apart).
+    `plan`: the pack model (default: the Ioniq 5 template), or a function of the pack seed giving
+    each pack its own model (e.g. `lambda s: generic_plan(s)`: a new generated pack, cover
+    material and layout per pack, for training sets wider than one pack); the views follow each
+    pack's outline."""
+    base = spec or CellSpec.default()
+    fixed = None if callable(plan) else (plan if plan is not None else template("ioniq5", base))
     done = 0
     pack = first_pack
     while done < n_frames:
         pack_seed = seed * 1000 + pack
         rng = np.random.default_rng([seed, pack, 99])
-        world = World.from_plan(spec, plan, seed=pack_seed)
+        plan_k = fixed if fixed is not None else plan(pack_seed)
+        spec = cell_for_plan(base, plan_k)
+        world = World.from_plan(spec, plan_k, seed=pack_seed)
         if rng.random() < cover_off_fraction:
             world.remove_cover(force=True)
+        pk = plan_k.pack
+        # a profiled cover (a flange or panels of their own height): look from above the surface
+        profiled = pk is not None and (pk.cover.flange_z_m is not None or pk.cover.panels)
+        surface = pk.surface_z if profiled else None
         with TwinCamera(spec, world, seed=pack_seed) as cam:
             truth = world.ground_truth()
             for _ in range(min(views_per_pack, n_frames - done)):
-                T = random_pack_view(spec, rng)
+                T = random_pack_view(spec, rng, surface_z=surface)
                 cap = cam.render_truth_from(T)
                 boxes, labels, pids, ign_boxes, ign_labels, ign_pixels = _boxes(
                     cap.view, truth, T, cam.intrinsics, min_pixels, min_visible_fraction

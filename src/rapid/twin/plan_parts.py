@@ -27,6 +27,7 @@ from rapid.twin.appearance import (
     ThreadSpec,
     nominal_height_m,
     thread_for,
+    thread_scale,
 )
 from rapid.twin.cover import FLANGE_WIDTH_M
 from rapid.twin.world import NominalPart
@@ -106,6 +107,7 @@ def nominal_parts(spec: CellSpec, plan, *, seed: int = 0) -> list[NominalPart]:
                     under_cover=under,
                     look=look,
                     thread=_thread(part, look),
+                    scale=_scale(part, look),
                 )
             )
         elif under is False:
@@ -120,10 +122,10 @@ def nominal_parts(spec: CellSpec, plan, *, seed: int = 0) -> list[NominalPart]:
         out.append(
             NominalPart(
                 part.id, part.label, T, step.id, under_cover=False, look=look,
-                thread=_thread(part, look),
+                thread=_thread(part, look), scale=_scale(part, look),
             )
         )  # fmt: skip
-    return out + interior_layout(spec, unposed)
+    return out + interior_layout(spec, unposed, getattr(plan, "pack", None))
 
 
 def _mirror_slot(spec: CellSpec, siblings: list[NominalPart]) -> np.ndarray | None:
@@ -140,6 +142,13 @@ def _mirror_slot(spec: CellSpec, siblings: list[NominalPart]) -> np.ndarray | No
             best, best_d = m, d
     del spec
     return best
+
+
+def _scale(part, look: str) -> float:
+    """The look's size for the plan's thread size (1: no thread given, or the look's own)."""
+    fastener = getattr(part, "fastener", None)
+    thread = getattr(getattr(fastener, "thread", None), "value", None)
+    return thread_scale(look, thread)
 
 
 def _thread(part, look: str) -> ThreadSpec | None:
@@ -160,13 +169,22 @@ def _T(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
 
 
 def interior_layout(
-    spec: CellSpec, parts: Sequence[tuple[str, str, str, str | None]]
+    spec: CellSpec, parts: Sequence[tuple[str, str, str, str | None]], pack=None
 ) -> list[NominalPart]:
-    """Nominal poses inside the pack for (id, label, look, step) tuples (see the module doc)."""
-    L, W, H = spec.battery.size_m
-    z0 = H - INTERIOR_DEPTH_M
-    hx, hy = 0.5 * L - FLANGE_WIDTH_M, 0.5 * W - FLANGE_WIDTH_M
-    nx, ny = MODULE_GRID
+    """Nominal poses inside the pack for (id, label, look, step) tuples (see the module doc):
+    the pack description's outline, module grid and depth (`pack`; None: the cell's outline,
+    `MODULE_GRID`, `INTERIOR_DEPTH_M`)."""
+    if pack is None:
+        L, W, H = spec.battery.size_m
+        z0 = H - INTERIOR_DEPTH_M
+        rim = FLANGE_WIDTH_M
+        nx, ny = MODULE_GRID
+    else:
+        L, W, _ = pack.outline.size_m
+        z0 = pack.top_z_m - pack.interior.depth_m
+        rim = pack.cover.flange_width_m or FLANGE_WIDTH_M
+        nx, ny = pack.interior.module_grid
+    hx, hy = 0.5 * L - rim, 0.5 * W - rim
     mx, my = 2 * hx / nx, 2 * hy / ny  # module pitch
     by_look: dict[str, list[tuple[str, str, str | None]]] = defaultdict(list)
     for pid, label, look, step in parts:

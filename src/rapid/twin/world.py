@@ -47,6 +47,7 @@ from rapid.twin.appearance import (
     ThreadSpec,
     appearance_for,
     class_label_of,
+    scaled,
     thread_for,
 )
 from rapid.twin.cover import CoverGeometry, cover_geometry
@@ -96,7 +97,8 @@ class NominalPart:
     frame) and its step. `under_cover`: the part is inside the pack, hidden until the cover is off
     (None: decided from the cover's geometry). `look`: the appearance to draw
     (`rapid.twin.appearance.APPEARANCE_LABELS`; None: the label). `thread`: overrides the look's
-    thread (e.g. from the plan's fastener details). `size_m`: footprint for sized looks (modules)."""
+    thread (e.g. from the plan's fastener details). `size_m`: footprint for sized looks (modules).
+    `scale`: the look drawn this much larger (a fastener of another thread size than the look's)."""
 
     part_id: str
     label: str
@@ -106,6 +108,7 @@ class NominalPart:
     look: str | None = None
     thread: ThreadSpec | None = None
     size_m: tuple[float, float] | None = None
+    scale: float = 1.0
 
     @property
     def look_name(self) -> str:
@@ -264,6 +267,8 @@ class World:
         seed: seeds every random draw (registration, placement, states, appearance).
         config: how this instance deviates from nominal.
         q: initial joint state (default `spec.q_home()`).
+        pack: the pack description (`rapid.plan.pack.PackDescription`): outline, cover profile,
+            material; None: the cell's outline with the Ioniq 5's cover.
     """
 
     def __init__(
@@ -274,8 +279,10 @@ class World:
         seed: int = 0,
         config: WorldConfig | None = None,
         q: np.ndarray | None = None,
+        pack=None,
     ) -> None:
         self.spec = spec
+        self.pack = pack
         self.seed = int(seed)
         self.config = config or WorldConfig()
         self._lock = threading.RLock()
@@ -285,7 +292,7 @@ class World:
         if unknown:
             raise ValidationError(f"unknown part ids {unknown}", path="config.states")
         self._cover_geometry = cover_geometry(
-            spec, [(p.look_name, p.T_battery_part) for p in parts]
+            spec, [(p.look_name, p.T_battery_part) for p in parts], pack
         )
         self._cover_on = bool(self.config.cover_on)
         self._tool = ToolTruth(extension=spec.tool.extension)
@@ -333,10 +340,13 @@ class World:
         config: WorldConfig | None = None,
         q: np.ndarray | None = None,
     ) -> World:
-        """The world of one pack described by `plan` (a `rapid.plan.Plan`); see `nominal_parts`."""
+        """The world of one pack described by `plan` (a `rapid.plan.Plan`; its `pack` description
+        shapes the cover); see `nominal_parts`."""
         from rapid.twin.plan_parts import nominal_parts
 
-        return cls(spec, nominal_parts(spec, plan, seed=seed), seed=seed, config=config, q=q)
+        pack = getattr(plan, "pack", None)
+        parts = nominal_parts(spec, plan, seed=seed)
+        return cls(spec, parts, seed=seed, config=config, q=q, pack=pack)
 
     @staticmethod
     def _check_parts(parts: Sequence[NominalPart]) -> None:
@@ -372,6 +382,7 @@ class World:
         if under is None:
             under = self._cover_geometry.is_under(T_nominal[:3, 3])
         appearance = appearance_for(look, _rng(self.seed, "look", part.part_id), size_m=part.size_m)
+        appearance = scaled(appearance, part.scale)
         if not under:
             # a part the plan puts inside the cover's sheet (a pose taken from its hole, say)
             # sits on the sheet: its top one part-height above the surface
