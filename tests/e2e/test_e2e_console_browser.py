@@ -188,8 +188,10 @@ def test_a_view_only_console_says_so(browser, tmp_path):
         browser.get_log("browser")  # drained: what earlier tests of the module logged
         browser.get(server.url)
         wait(browser, lambda d: d.find_element(By.ID, "control-state").text == "view only", "view")
+        # the requests panel is drawn from its own fetch: wait for it, not for the control line
         note = browser.find_element(By.ID, "requests-none")
-        assert note.is_displayed() and "view only" in note.text
+        wait(browser, lambda d: "view only" in note.text, "the requests panel")
+        assert note.is_displayed()
         for button in ("btn-pause", "btn-resume", "btn-stop"):
             assert browser.find_element(By.ID, button).get_attribute("disabled") is not None
         assert not [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]

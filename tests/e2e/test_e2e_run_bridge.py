@@ -77,7 +77,7 @@ def test_joint_states_during_a_demo_run_and_stop_from_ros(tmp_path: Path) -> Non
         stop = roslibpy.Topic(ros, "/rapid/stop", "std_msgs/msg/Empty")
         stop.advertise()
         stop.publish(roslibpy.Message({}))
-        assert p.wait(120) == 1  # stopped, not completed
+        assert p.wait(120) == 1, "".join(lines)  # stopped, not completed
     finally:
         ros.close()
         if p.poll() is None:

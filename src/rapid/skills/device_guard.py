@@ -16,7 +16,8 @@ process; a later job resumes the plan (`rapid run --resume`).
 `DeviceFaultStop` is a `StopRequested`: the removal skills treat it as a stop (the part in progress
 goes back to pending, nothing is retracted or retried) and the executor records the run `paused`
 with the fault. A refusal (`WorkspaceViolation`: a target outside the envelope) is no device fault
-and passes through unchanged.
+and passes through unchanged. A device error while the operator stops the run (the stop halts the
+devices, the motion in progress ends early) is no fault either: it is raised as `StopRequested`.
 """
 
 from __future__ import annotations
@@ -119,7 +120,7 @@ class DeviceGuard:
         self.cell = cell
         self.stopped = stopped or (lambda: False)
         """True while the run is being stopped on purpose: a motion cut short by that stop is
-        no device fault (the error passes through as before)."""
+        no device fault; its error reaches the caller as `StopRequested`."""
         self.fault: FaultRecord | None = None
         self.refused: list[str] = []
         """Motion calls refused after the trip (`device.call`), in order."""
@@ -182,7 +183,9 @@ class DeviceGuard:
                 raise  # a refusal: nothing moved, no fault
             except DeviceError as exc:
                 if self.fault is None and self.stopped():
-                    raise  # the operator's stop cut the motion short: no device fault
+                    # the operator's stop cut the motion short: no device fault, and a stop to
+                    # whoever called (an error here would end the job as failed, not stopped)
+                    raise StopRequested(f"the run was stopped ({exc})") from exc
                 raise DeviceFaultStop(self.trip(proxy, name, exc)) from exc
             except RapidError:
                 if self.fault is not None:  # a later error of a device after the trip

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from rapid.errors import RapidError
 from rapid.plan.models import Actor
 from rapid.skills.control import StopRequested
 from rapid.skills.device_guard import DeviceFaultStop
@@ -131,6 +132,10 @@ class Executor:
         except SafetyRefused:
             status = "stopped"
             raise
+        except RapidError:
+            if not s.control.stopped:
+                raise
+            status = "stopped"  # a device cut short by the operator's stop: the stop, not a failure
         finally:
             report.sim_time_s = s.cell.clock.now() - t0
             report.status = status

@@ -13,6 +13,7 @@ import pytest
 from rapid.devices.interfaces import Direction
 from rapid.errors import DeviceError, DeviceFault, ValidationError, WorkspaceViolation
 from rapid.skills.clock import CellClock
+from rapid.skills.control import StopRequested
 from rapid.skills.device_guard import DeviceFaultStop, DeviceGuard
 from rapid.twin.simulators.faults import FaultKind, parse_fault
 
@@ -139,3 +140,19 @@ def test_a_move_stopped_on_purpose_is_no_error(gantry, gantry_sim):
     _until(lambda: gantry_sim.true_position_m > 0.55)
     gantry.stop()
     assert gantry.wait_until_idle().position_m < 1.7
+
+
+def test_a_device_error_during_the_operators_stop_is_a_stop_not_a_fault(gantry, gantry_sim):
+    stopping = False
+    cell = _cell(gantry, None)
+    guard = DeviceGuard.install(cell, stopped=lambda: stopping)
+    cell.gantry.move_to(1.8, speed_m_s=0.5, wait=False)
+    _until(lambda: gantry_sim.true_position_m > 0.55)
+    stopping = True  # the operator's stop: the motion in progress ends early
+    gantry_sim.drop_all()
+    with pytest.raises(StopRequested, match="stopped") as err:
+        cell.gantry.wait_until_idle()
+    assert not isinstance(err.value, DeviceFaultStop) and isinstance(
+        err.value.__cause__, DeviceError
+    )
+    assert not guard.tripped  # nothing to resume from: the run ends stopped

@@ -185,7 +185,7 @@ def test_on_the_twin_a_fastened_nut_backs_out(spec):
     assert result.contact_depth_m == pytest.approx(0.010, abs=5e-4)  # on the nut, not the stud
     assert result.current.current_a.max() > 2 * np.median(result.current.current_a)  # break-away
     nut = world.ground_truth().parts["n1"]
-    assert nut.turns_out >= nut.thread.turns_to_free  # run out to free spin
+    assert nut.free  # run out to free spin (the twin's own test, to float precision)
     assert coupling.history[0] == "n1"
 
 
