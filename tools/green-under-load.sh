@@ -6,7 +6,7 @@
 set -euo pipefail
 runs="${1:-5}"
 repo="$(cd "${2:-.}" && pwd)"
-commit="$(git -C "$repo" rev-parse --short HEAD)"
+commit="$(git -C "$repo" rev-parse --short HEAD)"  # every run tests this commit, whatever lands meanwhile
 cores="$(nproc)"
 work="$(mktemp -d /tmp/rapid-green.XXXX)"
 log="$work/summary.txt"
@@ -21,7 +21,7 @@ trap 'kill $(jobs -p) 2>/dev/null || true' EXIT
 echo "commit $commit, $runs runs, $cores cores kept busy; logs in $work" | tee "$log"
 for i in $(seq "$runs"); do
   clone="$work/run$i"
-  git clone -q "$repo" "$clone"
+  git clone -q "$repo" "$clone" && git -C "$clone" checkout -q "$commit"
   start=$(date +%s)
   if (cd "$clone" && make test) >"$work/run$i.log" 2>&1; then result=green; else result=RED; fi
   took=$(( $(date +%s) - start ))
