@@ -50,6 +50,20 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
         "operator requests are answered there, and the run can be paused, resumed or stopped",
     )
     p.add_argument(
+        "--motion",
+        choices=("direct", "planned"),
+        default="direct",
+        help="direct joint moves (default) or planned, collision-checked motion in gantry-only "
+        "and arm-only phases (docs/motion.md)",
+    )
+    p.add_argument(
+        "--audit",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="on the twin, check every executed motion in the collision model and report the "
+        "collisions (default: with --motion planned)",
+    )
+    p.add_argument(
         "--review",
         action="store_true",
         help="with --console: each robot step waits after its scan until the operator approves "
@@ -135,6 +149,8 @@ def _run(args) -> int:
             interactive=args.interactive,
             max_parts=args.max_parts,
             progress=not args.no_progress,
+            motion=args.motion,
+            audit=args.audit,
         )
     )
 
@@ -155,6 +171,8 @@ def _demo(args) -> int:
         interactive=args.interactive,
         max_parts=args.max_parts,
         progress=not args.no_progress,
+        motion=args.motion,
+        audit=args.audit,
     )
     from dataclasses import replace
 

@@ -62,8 +62,11 @@ class JobOptions:
     step waits for the operator's approval there, `rapid.skills.review`); bridge_port: serve the
     job's topics and run control over rosbridge (`rapid.bridge`); record: write the run's MCAP log
     (`rapid.logs`: joint states, current, frames, events) beside the store; interactive: ask the
-    operator on the terminal; max_parts: at most N parts per step; on_cell: called with the
-    built cell before the run starts (a fault campaign arms its injector there; not a flag).
+    operator on the terminal; max_parts: at most N parts per step; motion: the cell's motion mode
+    ("direct" or "planned", `rapid.skills.cell`); audit: on the twin, check every executed motion
+    in the collision model for the report's `collisions` (None: with planned motion); on_cell:
+    called with the built cell before the run starts (a fault campaign arms its injector there;
+    not a flag).
     """
 
     out_dir: Path = Path("out/run")
@@ -83,6 +86,8 @@ class JobOptions:
     max_parts: int | None = None
     progress: bool = True
     title: str = "run"
+    motion: str = "direct"
+    audit: bool | None = None
     on_cell: Callable[[Any], None] | None = None
 
 
@@ -172,6 +177,8 @@ def run_job(opts: JobOptions) -> int:
     wall0 = time.perf_counter()
     if opts.strategy not in STRATEGIES:
         raise ConfigError(f"--strategy {opts.strategy!r}: choose one of {', '.join(STRATEGIES)}")
+    if opts.motion not in ("direct", "planned"):
+        raise ConfigError(f"--motion {opts.motion!r}: choose direct or planned")
     if opts.resume and opts.fresh and opts.title != "demo":
         raise ConfigError("--resume and --fresh are alternatives")
     if opts.console_port is not None and opts.interactive:
@@ -247,7 +254,10 @@ def _execute(con, spec, opts, store, pid, steps, removed, db, wall0) -> int:
     plan = store.export_plan(pid)
     spec = cell_for_plan(spec, plan)  # the pack's outline (scan views, cover map); cell placement
     cell = build_cell(spec, plan, seed=opts.seed, removed=removed)
-    audit_motions(cell)  # on the twin: every executed motion checked for the report
+    cell.motion_mode = opts.motion
+    audit = opts.motion == "planned" if opts.audit is None else opts.audit
+    if audit:
+        audit_motions(cell)  # on the twin: every executed motion checked for the report
     guard = DeviceGuard.install(cell)  # a device fault pauses the run (docs/protocols/faults.md)
     if opts.on_cell is not None:
         opts.on_cell(cell)

@@ -77,6 +77,7 @@ def motion_figures(spec: CellSpec, cell, clock_breakdown: dict[str, float]) -> d
         f"{k}_min": round(clock_breakdown.get(k, 0.0) / 60, 2)
         for k in ("motion", "unscrew", "camera")
     }
+    out["mode"] = getattr(cell, "motion_mode", "direct")
     out["motion_by_purpose_min"] = {k: round(v / 60, 2) for k, v in stats["time_s"].items()}
     out["plan_ms_median"] = stats["plan_ms_median"]
     out["plan_ms_per_part_median"] = stats["plan_ms_per_part_median"]
@@ -114,14 +115,20 @@ def motion_figures(spec: CellSpec, cell, clock_breakdown: dict[str, float]) -> d
 def _motion_lines(motion: dict[str, Any] | None) -> list[str]:
     if motion is None:
         return []
-    lines = [
+    time = (
         f"- time: motion {motion['motion_min']:.2f} min, unscrewing {motion['unscrew_min']:.2f}"
-        f" min, camera {motion['camera_min']:.2f} min; transfers in gantry-only / arm-only "
-        f"phases {motion['split_min']:.2f} min (coordinated: {motion['coordinated_min']:.2f})",
-        f"- motion planning: {motion['plan_ms_median']} ms per planned motion, "
-        f"{motion['plan_ms_per_part_median']} ms per fastener (medians, wall; CPU "
-        f"{motion['plan_cpu_ms_per_part_median']} ms per fastener)",
-    ]
+        f" min, camera {motion['camera_min']:.2f} min"
+    )
+    if motion.get("mode") != "planned":
+        lines = [f"{time}; direct joint moves, not collision-checked (`--motion planned`)"]
+    else:
+        lines = [
+            f"{time}; transfers in gantry-only / arm-only phases {motion['split_min']:.2f} min "
+            f"(coordinated: {motion['coordinated_min']:.2f})",
+            f"- motion planning: {motion['plan_ms_median']} ms per planned motion, "
+            f"{motion['plan_ms_per_part_median']} ms per fastener (medians, wall; CPU "
+            f"{motion['plan_cpu_ms_per_part_median']} ms per fastener)",
+        ]
     if "collisions" in motion:
         lines.append(
             f"- collisions: {motion['collisions']} of {motion['audited_samples']} executed "

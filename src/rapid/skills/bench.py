@@ -47,8 +47,9 @@ class RemovalTrial:
     kinematic error (`ArmErrorConfig`; 0: the arm is exactly the spec's); capture_radius_mm: the
     lateral error within which the socket seats (sets the extension's play); extension: "6in" or
     "2.5in" (taught_2.5in implies "2.5in"); servo_gain: the IBVS gain lambda; max_attempts: the
-    retry policy's attempts per part. audit: record every executed motion and check it in the
-    collision model (`collisions`); split_gantry: transfers in gantry-only and arm-only phases
+    retry policy's attempts per part. motion: the cell's motion mode ("direct" or "planned",
+    `rapid.skills.cell`); audit: record every executed motion and check it in the collision
+    model (`collisions`); split_gantry: planned transfers in gantry-only and arm-only phases
     (the real cell), False coordinated (a measurement of what the split costs)."""
 
     strategy: str
@@ -62,11 +63,13 @@ class RemovalTrial:
     extension: str | None = None
     servo_gain: float | None = None
     max_attempts: int | None = None
-    audit: bool = True
+    motion: str = "direct"
+    audit: bool = False
     split_gantry: bool = True
 
     def __post_init__(self) -> None:
         from rapid.errors import ValidationError
+        from rapid.skills.cell import MOTION_MODES
 
         if self.strategy not in BENCH_STRATEGIES:
             raise ValidationError(
@@ -82,6 +85,8 @@ class RemovalTrial:
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0):
                 raise ValidationError(f"must be a finite number >= 0, got {v!r}", name)
+        if self.motion not in MOTION_MODES:
+            raise ValidationError(f"must be one of {MOTION_MODES}, got {self.motion!r}", "motion")
         if self.extension not in (None, "6in", "2.5in"):
             raise ValidationError(f"must be '6in' or '2.5in', got {self.extension!r}", "extension")
         if self.max_attempts is not None and self.max_attempts < 1:
@@ -192,6 +197,7 @@ def removal_trial(cfg: RemovalTrial) -> dict:
             engagement=_engagement(cfg, spec),
         )
         world = cell.extras["world"]
+        cell.motion_mode = cfg.motion
         cell.split_gantry = cfg.split_gantry
         absent = {k for k, p in world.ground_truth().parts.items() if p.state == PartState.MISSING}
         arm = None
@@ -210,7 +216,8 @@ def removal_trial(cfg: RemovalTrial) -> dict:
             ids = ids[: cfg.max_parts] if cfg.max_parts else ids
             if strat == Strategy.TAUGHT:
                 teach_twin(s, ids, seed=seed)
-                cell.move_to_joints(spec.q_home())  # the run starts from home, not a head
+                if cfg.motion == "planned":  # from home: a planned transfer never leaves a head
+                    cell.move_to_joints(spec.q_home())
             if arm is not None:
                 arm.motions.clear()  # teaching is not part of the run
             t0 = cell.clock.now()

@@ -2,12 +2,20 @@
 
 The same object wraps the real drivers or the twin's devices (`rapid.run.twin_cell`); skills see
 only the `rapid.devices` interfaces, never the twin's world. `solve` is the one place a
-Cartesian target becomes a configuration: envelope check, the closed-form 7-DoF IK
-(`rapid.kinematics.GantryIK`), the first candidate the collision model accepts (with the task's
-approach or the servo's neighbourhood free where asked); `move_to_joints` the one place a joint
-motion is made: planned and checked (`rapid.motion.transfer.CellMotion`), in gantry-only and
-arm-only phases, timed within the joint limits, executed as trajectories; its duration is added
-to the clock and `motion_stats` keeps what planning and each kind of motion cost.
+Cartesian target becomes a configuration (envelope check, the closed-form 7-DoF IK
+`rapid.kinematics.GantryIK`), `move_to_joints` the one place a joint motion is made; their
+durations are added to the clock. Two motion modes (`Cell.motion_mode`):
+
+- `"direct"` (the default): the closest IK family, synchronised rest-to-rest joint moves within
+  the spec's limits, unchecked against the collision model (the tranche before planned motion).
+- `"planned"`: the first IK candidate the collision model accepts (with the task's approach or
+  the servo's neighbourhood free where asked); transfers planned and checked
+  (`rapid.motion.transfer.CellMotion`) in gantry-only and arm-only phases, timed within the joint
+  limits and executed as trajectories; straight lines checked before they run. It is not yet the
+  default: it costs the demo about three times the wall time and some strategies lose fasteners
+  against direct motion (docs/motion.md, "Planned motion in the main job").
+
+`motion_stats` keeps what planning and each kind of motion cost.
 """
 
 from __future__ import annotations
@@ -25,7 +33,9 @@ from rapid.devices.interfaces import Arm, Camera, Gantry, JointTrajectory, NutRu
 from rapid.errors import PlanningError, UnreachableError, WorkspaceViolation
 from rapid.skills.clock import CellClock
 
-__all__ = ["Cell", "MotionStats", "joint_move"]
+__all__ = ["Cell", "MOTION_MODES", "MotionStats", "joint_move"]
+
+MOTION_MODES = ("direct", "planned")
 
 
 def joint_move(
@@ -63,6 +73,8 @@ class Cell:
     flat box at the pack's height)."""
     cover_in_place: bool = True
     """Whether the top cover is on the pack now (the removal skills set it from the store)."""
+    motion_mode: str = "direct"
+    """How the cell moves: "direct" or "planned" (module docstring; `MOTION_MODES`)."""
     split_gantry: bool = True
     """Transfers in gantry-only and arm-only phases (the real cell's drivers cannot move both at
     once); False: coordinated moves (the twin can; a measurement)."""
@@ -154,6 +166,8 @@ class Cell:
         `approach_to` (a contact pose) the straight approach and descent to it must be free as
         well, with `neighbourhood_m` the TCP moved that far sideways (a servo's steps).
         `WorkspaceViolation` outside the envelope, `UnreachableError` without such a solution."""
+        if self.motion_mode != "planned":
+            return self._solve(T_world_tcp, q_from, closest, approach_to, neighbourhood_m)
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
             return self._solve(T_world_tcp, q_from, closest, approach_to, neighbourhood_m)
@@ -175,6 +189,13 @@ class Cell:
             raise UnreachableError(
                 f"no valid joint solution for the TCP at {np.round(T_world_tcp[:3, 3], 4).tolist()}"
             )
+        if self.motion_mode != "planned":
+            # the closest valid configuration keeps the arm's family: short, predictable moves;
+            # a view (the servo's neighbourhood) takes the IK's ranking, which keeps the arm out
+            # of the camera's view
+            if not closest or neighbourhood_m > 0:
+                return res.best
+            return res.q[int(np.argmin(res.joint_distance))]
         motion = self.motion()
         for i in motion.order(res, q0, "time" if closest else "ik"):
             q = res.q[i]
@@ -208,6 +229,8 @@ class Cell:
         if not (math.isfinite(speed_scale) and 0 < speed_scale <= 1):
             raise WorkspaceViolation(f"speed_scale must be in (0, 1], got {speed_scale}")
         q = np.asarray(q, dtype=float)
+        if self.motion_mode != "planned":
+            return self._direct_move(q, speed_scale, label)
         c0 = time.thread_time()
         plan = self.motion().plan(self.arm.joint_positions(), q)
         self.motion_stats.add_transfer(plan, label, speed_scale, time.thread_time() - c0)
@@ -221,16 +244,53 @@ class Cell:
             total += traj.duration_s
         return total
 
+    TRANSFER_LIFT_M = 0.15
+
+    def _direct_move(self, q: np.ndarray, speed_scale: float, label: str) -> float:
+        """The direct mode's move: one synchronised joint trapezoid; where its straight joint
+        interpolation would leave the envelope, the TCP goes up `TRANSFER_LIFT_M` first, across
+        in joint space, and down again on straight lines."""
+        traj = joint_move(self.spec, self.arm.joint_positions(), q, speed_scale)
+        try:
+            self.arm.execute_trajectory(traj)
+        except WorkspaceViolation:
+            return self._lifted_transfer(q, speed_scale)
+        self.clock.add(traj.duration_s, "motion")
+        self.motion_stats.add_time(label, traj.duration_s)
+        return traj.duration_s
+
+    def _lifted_transfer(self, q: np.ndarray, speed_scale: float) -> float:
+        from rapid.kinematics.fk import fk_tcp
+
+        lift = np.array([0.0, 0.0, self.TRANSFER_LIFT_M])
+        top = self.spec.workspace.max.array() - 0.01
+        up = self.arm.T_world_tcp()
+        up[:3, 3] = np.minimum(up[:3, 3] + lift, top)
+        t = self.move_linear(up, self.spec.safety.max_tcp_speed_m_s * 0.5, label="transfer lift")
+        above = fk_tcp(self.spec, q)
+        T_goal = above.copy()
+        above[:3, 3] = np.minimum(above[:3, 3] + lift, top)
+        traj = joint_move(self.spec, self.arm.joint_positions(), self.solve(above), speed_scale)
+        self.arm.execute_trajectory(traj)
+        self.clock.add(traj.duration_s, "motion")
+        self.motion_stats.add_time("transfer", traj.duration_s)
+        t += traj.duration_s
+        return t + self.move_linear(
+            T_goal, self.spec.safety.max_tcp_speed_m_s * 0.5, "transfer lift"
+        )
+
     def move_linear(
         self, T_world_tcp: np.ndarray, speed_m_s: float, label: str = "linear"
     ) -> float:
         """Straight TCP line (gantry fixed), checked first in the collision model
         (`CellMotion.line_ok`; `PlanningError`, nothing moves, where it is not free); returns the
         distance / speed estimate of its time."""
-        t0, c0 = time.perf_counter(), time.thread_time()
-        q_now = self.arm.joint_positions()
-        ok = self.motion().line_ok(q_now, np.asarray(T_world_tcp, dtype=float))
-        self.motion_stats.add_plan(time.perf_counter() - t0, time.thread_time() - c0)
+        ok = True
+        if self.motion_mode == "planned":
+            t0, c0 = time.perf_counter(), time.thread_time()
+            q_now = self.arm.joint_positions()
+            ok = self.motion().line_ok(q_now, np.asarray(T_world_tcp, dtype=float))
+            self.motion_stats.add_plan(time.perf_counter() - t0, time.thread_time() - c0)
         if not ok:
             raise PlanningError(
                 f"{label}: the straight line to {np.round(T_world_tcp[:3, 3], 4).tolist()} is "

@@ -18,11 +18,15 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--step", default="s02")
     p.add_argument("--max-parts", type=int, default=None, help="only the first N fasteners")
     p.add_argument("--json", default=None, help="write the rows to this file")
+    p.add_argument("--motion", choices=("direct", "planned"), default="direct",
+                   help="the cell's motion: direct joint moves (default) or planned and "
+                   "collision-checked (docs/motion.md)")  # fmt: skip
     p.add_argument("--coordinated", action="store_true",
-                   help="move the gantry and the arm together (the twin can, the real cell "
-                   "cannot): what the gantry-only / arm-only split costs")  # fmt: skip
-    p.add_argument("--no-audit", action="store_true",
-                   help="do not check the executed motions (no collisions column)")  # fmt: skip
+                   help="planned motion moves the gantry and the arm together (the twin can, the "
+                   "real cell cannot): what the gantry-only / arm-only split costs")  # fmt: skip
+    p.add_argument("--audit", action=argparse.BooleanOptionalAction, default=None,
+                   help="check every executed motion in the collision model (the collisions "
+                   "column; default: with --motion planned)")  # fmt: skip
     from rapid.campaign.options import add_campaign_options
 
     add_campaign_options(p)
@@ -40,7 +44,8 @@ def _bench(args) -> int:
         raise ValidationError(f"unknown strategies {bad}; use {BENCH_STRATEGIES}", "--strategies")
     if args.trials < 1:
         raise ValidationError("must be >= 1", "--trials")
-    motion = {"split_gantry": not args.coordinated, "audit": not args.no_audit}
+    audit = args.motion == "planned" if args.audit is None else args.audit
+    motion = {"motion": args.motion, "split_gantry": not args.coordinated, "audit": audit}
     plan = removal_trials(
         strategies, args.trials, args.seed, step=args.step, max_parts=args.max_parts, **motion
     )

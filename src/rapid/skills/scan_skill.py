@@ -122,8 +122,9 @@ def scan(
     rb = None if region is None else (region[0], region[2], region[1], region[3])
     poses = scan_camera_poses(spec, height_m=height_m, region_battery=rb)
     views, skipped = plan_scan_path(spec, poses, cell.arm.joint_positions())
-    views, refused = _free_views(cell, views)
-    skipped += refused
+    if cell.motion_mode == "planned":
+        views, refused = _free_views(cell, views)
+        skipped += refused
     inner, name = default_detector()
     detector = _AsFastener(inner)
     memory = ObjectMemory(rule="distance", merge_distance_m=0.012)
