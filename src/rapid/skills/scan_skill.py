@@ -51,6 +51,42 @@ class _AsFastener:
         return out
 
 
+def _free_views(cell, views) -> tuple[list, int]:
+    """The scan's views with the configurations the cell moves to: at the same TCP pose (the
+    same camera pose), the candidate the collision model accepts that is quickest to reach from
+    the previous view (gantry-only and arm-only phases) and occludes the image no more than the
+    planned one (`arm_in_view`); without any free one the view is left out. Returns (views, how
+    many were left out)."""
+    from dataclasses import replace
+
+    from rapid.kinematics.fk import fk_tcp
+    from rapid.perception.scan import arm_in_view
+
+    motion = cell.motion()
+    out, refused = [], 0
+    q_prev = cell.arm.joint_positions()
+    for view in views:
+        planned = view.q
+        occlusion = arm_in_view(cell.spec, planned, view.T_world_camera)
+        res = cell.ik().solve(fk_tcp(cell.spec, planned), q_prev)
+        chosen = None
+        for i in motion.order(res, q_prev) if len(res) else ():
+            q = res.q[i]
+            if motion.config_ok(q, resting=False) and (
+                arm_in_view(cell.spec, q, view.T_world_camera) <= occlusion + 1e-9
+            ):
+                chosen = q
+                break
+        if chosen is None and motion.config_ok(planned, resting=False):
+            chosen = planned
+        if chosen is None:
+            refused += 1
+            continue
+        out.append(replace(view, q=chosen))
+        q_prev = chosen
+    return out, refused
+
+
 def scan(
     session,
     *,
@@ -86,6 +122,9 @@ def scan(
     rb = None if region is None else (region[0], region[2], region[1], region[3])
     poses = scan_camera_poses(spec, height_m=height_m, region_battery=rb)
     views, skipped = plan_scan_path(spec, poses, cell.arm.joint_positions())
+    if cell.motion_mode == "planned":
+        views, refused = _free_views(cell, views)
+        skipped += refused
     inner, name = default_detector()
     detector = _AsFastener(inner)
     memory = ObjectMemory(rule="distance", merge_distance_m=0.012)
@@ -98,8 +137,14 @@ def scan(
             return f
 
     def move_to(q):
+        import contextlib
+
+        from rapid.errors import PlanningError
+
         session.control.checkpoint()
-        cell.move_to_joints(q)
+        # no checked route there: the frame is taken where the arm is (its own pose)
+        with contextlib.suppress(PlanningError):
+            cell.move_to_joints(q, label="scan view")
 
     res = run_scan(_Cam(), move_to, views, detector, memory=memory)
     objs = memory.query_objects(min_support=0.34)

@@ -242,6 +242,7 @@ def unscrew(
     params: UnscrewParams | None = None,
     force_n: float | None = None,
     approach_speed_m_s: float = 0.10,
+    descent_speed_m_s: float | None = None,
     retract_m: float = 0.05,
     retract_speed_m_s: float = 0.25,
     checkpoint: Callable[[], None] | None = None,
@@ -250,7 +251,9 @@ def unscrew(
     """Back a fastener out with the arm in force mode (see the module docstring).
 
     T_world_above: the TCP's approach pose above the fastener (z into it) in `world`; force_n:
-    the down-force (default `spec.safety.contact_force_n`); retract_m: how far the TCP backs off
+    the down-force (default `spec.safety.contact_force_n`); approach_speed_m_s: the straight line
+    to the approach pose; descent_speed_m_s: the force-mode descent's speed the wait for contact
+    allows for (None: the approach's); retract_m: how far the TCP backs off
     along its z at the end (from the approach pose instead when that would leave the envelope);
     checkpoint: called once the approach pose is reached (the run control's pause / stop);
     on_seated: called once, the motor stopped, when the socket first seats (it must leave the
@@ -270,7 +273,7 @@ def unscrew(
                 f"{type(arm).__name__} does not declare"
             )
     events: list[str] = []
-    cell.move_linear(T_above, approach_speed_m_s)
+    cell.move_linear(T_above, approach_speed_m_s, label="approach")
     events.append("approached")
     if checkpoint is not None:
         checkpoint()
@@ -279,9 +282,11 @@ def unscrew(
     events.append(f"force mode {force:g} N")
     contact = None
     try:
-        contact = wait_for_contact(arm, T_above, p, approach_speed_m_s)
+        contact = wait_for_contact(arm, T_above, p, descent_speed_m_s or approach_speed_m_s)
     finally:
-        cell.clock.add(arm.motion_time_s - t_arm, "motion")  # the approach the arm timed itself
+        descent = arm.motion_time_s - t_arm
+        cell.clock.add(descent, "motion")  # the approach the arm timed itself
+        cell.motion_stats.add_time("force descent", descent)
         if contact is None:
             arm.stop_force_mode()
     if contact is None:
@@ -354,4 +359,4 @@ def _retract(cell: Cell, T_above: np.ndarray, retract_m: float, speed_m_s: float
     if cell.spec.workspace.violation(T[:3, 3]) is not None:
         T = T_above.copy()
         T[:3, 3] -= retract_m * T_above[:3, 2]
-    cell.move_linear(T, speed_m_s)
+    cell.move_linear(T, speed_m_s, label="retract")

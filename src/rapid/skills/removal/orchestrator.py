@@ -174,8 +174,24 @@ class RemovalSkills:
     # ---- one ----------------------------------------------------------------------------------
     def remove_one(self, part_id: str, strategy: Strategy | str) -> RemovalOutcome:
         """Remove one part with `strategy`; the store records every try and the verdict
-        (`one_part.remove_one`)."""
-        return remove_one(self, part_id, strategy)
+        (`one_part.remove_one`); the wall time the cell spent planning for it is kept in
+        `cell.motion_stats.by_part`."""
+        self.cell.cover_in_place = self.cover_in_place()
+        n0 = len(self.cell.motion_stats.plan_s)
+        try:
+            return remove_one(self, part_id, strategy)
+        finally:
+            stats = self.cell.motion_stats
+            stats.by_part[part_id] = stats.by_part.get(part_id, 0.0) + sum(stats.plan_s[n0:])
+            stats.by_part_cpu[part_id] = stats.by_part_cpu.get(part_id, 0.0) + sum(
+                stats.plan_cpu_s[n0:]
+            )
+
+    def cover_in_place(self) -> bool:
+        """The top cover is on the pack: no cover part of the plan is recorded removed (the
+        collision model's cover is then an obstacle)."""
+        removed = self.store.parts(self.session.plan_id, kind="cover", state="removed")
+        return not removed
 
     # ---- the servo's reference ----------------------------------------------------------------
     def wants_reference(self) -> bool:
