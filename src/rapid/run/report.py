@@ -78,6 +78,8 @@ def motion_figures(spec: CellSpec, cell, clock_breakdown: dict[str, float]) -> d
         for k in ("motion", "unscrew", "camera")
     }
     out["mode"] = getattr(cell, "motion_mode", "direct")
+    if out["mode"] != "planned":  # nothing was planned: no planning figures, not zeros
+        stats.update(plan_ms_per_part_median=None, plan_cpu_ms_per_part_median=None)
     out["motion_by_purpose_min"] = {k: round(v / 60, 2) for k, v in stats["time_s"].items()}
     out["plan_ms_median"] = stats["plan_ms_median"]
     out["plan_ms_per_part_median"] = stats["plan_ms_per_part_median"]
