@@ -51,7 +51,8 @@ __all__ = [
 class UnscrewParams:
     """Thresholds of the current judgement and the unscrew routine's timing.
 
-    load_a: current above which the socket is turning something, after the start-up in-rush
+    start_a: current above which the motor has started (a stopped motor reads ~0 A; the
+    in-rush is counted from there). load_a: current above which the socket is turning something, after the start-up in-rush
     (which ends when the current first falls below it, or at `3 * inrush_s`) (the tool's no-load current is
     ~1.2 A; an M6 running torque of ~3 N m draws ~3.5 A). free_a: below it the motor spins free
     (no-load plus the sensor's noise and a cammed-out socket's rattle). inrush_s: start-up samples always ignored.
@@ -65,6 +66,7 @@ class UnscrewParams:
     contact_poll_s / contact_still_s: contact is the TCP still (< 0.1 mm per poll) this long.
     """
 
+    start_a: float = 0.5
     load_a: float = 2.5
     free_a: float = 1.7
     inrush_s: float = 0.03
@@ -125,11 +127,16 @@ def judge_current(
 
 def _inrush_end(t: np.ndarray, i: np.ndarray, params: UnscrewParams) -> float:
     """When the start-up in-rush is over: the first time the current falls below `load_a`
-    after `inrush_s` (a socket loaded from the start never falls: then `3 * inrush_s`)."""
-    late = np.flatnonzero((t >= params.inrush_s) & (i < params.load_a))
+    after `inrush_s` (a socket loaded from the start never falls: then `3 * inrush_s`), counted
+    from the motor's start as the samples show it (the first above `start_a`), not from the
+    command: a board that starts the motor late (a loaded host) would otherwise have its in-rush
+    read as a load."""
+    on = np.flatnonzero(i > params.start_a)
+    t_on = float(t[on[0]]) if len(on) else 0.0
+    late = np.flatnonzero((t >= t_on + params.inrush_s) & (i < params.load_a))
     if len(late):
-        return float(min(t[late[0]], 3 * params.inrush_s))
-    return 3 * params.inrush_s
+        return float(min(t[late[0]], t_on + 3 * params.inrush_s))
+    return t_on + 3 * params.inrush_s
 
 
 def _profile(t: np.ndarray, i: np.ndarray, params: UnscrewParams) -> CurrentProfile:

@@ -335,12 +335,15 @@ class TwinArm(Arm):
             target = T.copy()
             target[:3, 3] = origin[:3, 3] + along * origin[:3, 2]
             q_now = self.world.q
-            q = self._solver().solve(target, q_now).best
-            # a real arm in force mode moves continuously: never onto another IK branch (where
-            # the current one leaves the IK's valid set the socket stays where it is)
+            res = self._solver().solve(target, q_now)
+            if not res:
+                return
+            # a real arm in force mode moves continuously: the candidate on the current branch
+            # (the nearest), never another one (where the branch leaves the IK's valid set the
+            # socket stays where it is)
+            q = res.q[int(np.argmin(np.max(np.abs(res.q[:, 1:] - q_now[1:]), axis=1)))]
             if (
-                q is not None
-                and self.spec.within_limits(q)
+                self.spec.within_limits(q)
                 and float(np.max(np.abs(q[1:] - q_now[1:]))) <= _SETTLE_MAX_STEP_RAD
             ):
                 self.world.set_q(q)

@@ -55,3 +55,11 @@ def test_time_base_is_relative_to_the_start(start):
     tr = trace((0.05, 30.0), (0.1, 7.0), (0.6, 3.0), (0.4, 1.2))
     shifted = CurrentTrace(tr.t_s + start, tr.current_a, tr.seq)
     assert judge_current(shifted, start, P).signature == Signature.REMOVED
+
+
+def test_the_in_rush_counts_from_the_motors_start_not_from_the_command():
+    # a board that starts the motor 60 ms after the command (a loaded host): its in-rush is no load
+    late = trace((0.06, 0.0), (0.06, 30.0), (1.3, 1.2))
+    assert judge_current(late, 0.0, P).signature == Signature.NO_ENGAGEMENT
+    late_removal = trace((0.06, 0.0), (0.05, 30.0), (0.1, 7.0), (0.6, 3.0), (0.4, 1.2))
+    assert judge_current(late_removal, 0.0, P).signature == Signature.REMOVED

@@ -141,7 +141,7 @@ def _unscrew_at(
     rec = AttemptRecord(str(step), sig, result.peak_a, result.duration_s, detail=detail)
     if sig != Signature.REMOVED:
         return rec, None
-    check = post_check(skills.eye, target)
+    check = post_check(skills.eye, target, loaded_s=result.loaded_s)
     if not check.gone:
         target.removal_profile = result.profile
         target.contact_ref = target.contacts[-1]

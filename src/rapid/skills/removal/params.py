@@ -12,9 +12,17 @@ __all__ = [
     "ServoParams",
     "RetryPolicy",
     "POST_CHECK_DEPTH_M",
+    "UNSEEN_RUN_OUT_S",
     "POST_CHECK_RING_M",
     "LEARN_MIN",
 ]
+
+UNSEEN_RUN_OUT_S = 0.40
+"""Where the camera saw no head before the attempt, nor after it, its absence proves nothing: the
+removal then rests on the current alone, and only a full run-out counts, loaded at least this
+long [s] (half of a 10-turn M6 run-out, `UnscrewParams`; genuine removals on the twin loaded
+0.54 s and more, three screws left standing in their threads on a pack the detector sees poorly
+loaded 0.21-0.24 s and passed the judge's 0.20 s)."""
 
 POST_CHECK_DEPTH_M = 0.0015
 """How much deeper the ring must lie after the attempt than before it (screw heads stand 4 mm

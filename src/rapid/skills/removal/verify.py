@@ -1,7 +1,9 @@
 """Verification: the reference view before an attempt, the post-check after it, a second confirmation.
 
 The post-check looks again from the reference view: the head is gone when no head is seen near the
-axis, or when the ring around the axis (`POST_CHECK_RING_M`) now lies at least `POST_CHECK_DEPTH_M`
+axis where the reference view saw one (a head the detector never saw proves nothing by its absence:
+then only a full run-out of the current counts, `UNSEEN_RUN_OUT_S`; a loosened screw left standing
+in its thread looked like that), or when the ring around the axis (`POST_CHECK_RING_M`) now lies at least `POST_CHECK_DEPTH_M`
 deeper than in the reference view (the head's top became its seat). When an attempt's current said
 "removed" but the post-check disagreed, a later attempt that found nothing to engage may confirm
 the removal (`confirm_gone`): the socket came down lower on the same spot, or a second look.
@@ -17,7 +19,7 @@ import numpy as np
 from rapid.errors import KinematicsError, WorkspaceViolation
 from rapid.geometry import invert
 from rapid.skills.removal.eye import Eye, ring_depth
-from rapid.skills.removal.params import POST_CHECK_DEPTH_M
+from rapid.skills.removal.params import POST_CHECK_DEPTH_M, UNSEEN_RUN_OUT_S
 from rapid.skills.removal.target import ReferenceView, Target
 from rapid.store.evidence import Evidence, PostCheck, SensorKind
 
@@ -49,8 +51,10 @@ def pre_check(eye: Eye, target: Target) -> None:
     target.reference = ReferenceView(u, v, ring_depth(frame, u, v, z_top), z_top, q)
 
 
-def post_check(eye: Eye, target: Target) -> PostCheckResult:
-    """Look again from the reference view (see the module docstring)."""
+def post_check(eye: Eye, target: Target, loaded_s: float | None = None) -> PostCheckResult:
+    """Look again from the reference view (see the module docstring); `loaded_s`: how long the
+    attempt's current was loaded [s] (what is left to go on where the camera never saw the head:
+    `UNSEEN_RUN_OUT_S`)."""
     if not eye.available:
         return PostCheckResult(True, 0.0, "no camera: current profile only")
     ref = target.reference
@@ -59,6 +63,20 @@ def post_check(eye: Eye, target: Target) -> PostCheckResult:
     except (KinematicsError, WorkspaceViolation) as exc:
         return PostCheckResult(False, 0.0, f"cannot look: {exc}")
     if found is None:
+        if ref is None:  # the detector did not see this head before either: no evidence
+            if loaded_s is not None and loaded_s >= UNSEEN_RUN_OUT_S:
+                return PostCheckResult(
+                    True,
+                    0.5,
+                    f"no head in view (none seen before either); a full run-out, "
+                    f"loaded {loaded_s:.2f} s",
+                )
+            return PostCheckResult(
+                False,
+                0.0,
+                "no head in view, but none was seen there before the attempt either, "
+                f"and the current was loaded only {loaded_s or 0.0:.2f} s",
+            )
         return PostCheckResult(True, 1.0, "no fastener head in view where it was")
     if ref is None or ref.ring_depth_m is None:
         return PostCheckResult(
