@@ -263,11 +263,9 @@ def removal_trial(cfg: RemovalTrial) -> dict:
                 "truth_removed": truth_gone,
                 "false_success": false_success,
                 "failures": failures,
-                # to the ms. NOT exactly reproducible yet: the twin arm's force-mode follower
-                # is a wall-clock thread (`TwinArm._follow`, a 5 ms poll), so how often it
-                # settles the socket on a rising head, and the motion time that adds, depend on
-                # scheduling: the same trial gave 660.97 s and 678.88 s of cover time on a
-                # loaded machine, with the same removals (docs/BENCHMARKS.md, "Campaigns")
+                # to the ms; reproducible: the twin's cell drives the arm's force-mode follower
+                # from the simulated clock (`TwinArm.follow_contact`), so the same trial gives the
+                # same cover time serial, in processes and on Ray (docs/BENCHMARKS.md, "Scaling")
                 "sim_s": round(sim, 3),
                 **motion,
             }
