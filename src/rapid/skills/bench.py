@@ -263,9 +263,10 @@ def removal_trial(cfg: RemovalTrial) -> dict:
                 "truth_removed": truth_gone,
                 "false_success": false_success,
                 "failures": failures,
-                # simulated cell time to the ms, reproducible: the twin's cell drives the arm's force-mode follower
-                # from the simulated clock (`TwinArm.follow_contact`), so the same trial gives the
-                # same cover time serial, in processes and on Ray (docs/BENCHMARKS.md, "Scaling")
+                # simulated cell time to the ms, reproducible: the twin's cell drives the arm's
+                # force-mode follower from the simulated clock (`TwinArm.follow_contact`), so the
+                # same trial gives the same cover time serial, in processes and on Ray
+                # (docs/BENCHMARKS.md, "Scaling")
                 "sim_s": round(sim, 3),
                 **motion,
             }
