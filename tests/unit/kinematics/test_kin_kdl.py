@@ -120,13 +120,20 @@ def test_filter_checks_are_not_timed():
 
     T = fk_tcp(SPEC, HOME)
 
+    checks = []
+
     def slow_reject(q):
+        checks.append(q)
         time.sleep(0.02)
         return False
 
+    t0 = time.perf_counter()
     r = KDL.solve_restarts(T, HOME, seeds=3, rng=np.random.default_rng(0), accept=slow_reject)
-    assert r.converged and not r.success
-    assert r.time_s < 0.05  # three 20 ms checks would take 60 ms
+    wall = time.perf_counter() - t0
+    assert r.converged and not r.success and checks
+    # each check slept at least 20 ms, all of it outside time_s, whatever the machine's load (a
+    # bound on time_s alone failed on a loaded host, where the solving itself took 54 ms)
+    assert wall - r.time_s >= 0.02 * len(checks)
 
 
 needs_pykdl = pytest.mark.skipif(
