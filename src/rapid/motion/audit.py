@@ -69,6 +69,7 @@ __all__ = [
     "ExecutedMotion",
     "MotionKind",
     "PairStats",
+    "audit_figures",
     "audit_trajectories",
 ]
 
@@ -531,6 +532,37 @@ def audit_trajectories(
             kind[1] += 1
     report.check_s = time.perf_counter() - t0
     return report
+
+
+def audit_figures(
+    spec: CellSpec,
+    motions: Iterable[ExecutedMotion | JointTrajectory | np.ndarray],
+    *,
+    cover: bool | CoverShape = True,
+    parts: Sequence[PartGeom] | None = None,
+) -> dict[str, Any]:
+    """The `collisions` columns of a job's report and of a removal bench row: the executed motions
+    audited at the spec's margin (`DEFAULT_MARGIN_M`), the cover as given, the parts as obstacles
+    at their poses before the run (a removed one stays an obstacle, which only adds counts near
+    it), with the audit's own wall time [s]."""
+    from rapid.motion.collision import DEFAULT_MARGIN_M
+
+    t0 = time.perf_counter()
+    report = audit_trajectories(
+        spec, motions, margin_m=DEFAULT_MARGIN_M, cover=cover, parts=parts, parts_collide=True
+    )
+    return {
+        "collisions": report.collisions,
+        "collision_motions": report.flagged_motions,
+        "audited_motions": report.motions,
+        "audited_samples": report.samples,
+        "allowed_samples": report.allowed_samples,
+        "allowed_near_cover": report.allowed_near_cover,
+        "collision_pairs": {
+            f"{a}-{b}": st.samples for (a, b), st in sorted(report.by_pair.items())
+        },
+        "audit_wall_s": round(time.perf_counter() - t0, 2),
+    }
 
 
 def _as_motion(item: ExecutedMotion | JointTrajectory | np.ndarray) -> ExecutedMotion:

@@ -69,8 +69,7 @@ def motion_figures(spec: CellSpec, cell, clock_breakdown: dict[str, float]) -> d
     audited, `collisions`: executed samples (at most 5 mm of robot motion apart) in collision or
     within the 5 mm margin, the socket on its seated fastener in force mode allowed and counted
     apart."""
-    from rapid.motion.audit import AuditingArm, audit_trajectories
-    from rapid.motion.collision import DEFAULT_MARGIN_M
+    from rapid.motion.audit import AuditingArm, audit_figures
 
     stats = cell.motion_stats.as_json()
     out: dict[str, Any] = {
@@ -90,26 +89,13 @@ def motion_figures(spec: CellSpec, cell, clock_breakdown: dict[str, float]) -> d
     out["routes"] = stats["routes"]
     arm = cell.extras.get("audit_arm")  # other wrappers (the run recorder) may sit on top
     if isinstance(arm, AuditingArm):
-        import time
-
-        t0 = time.perf_counter()
-        report = audit_trajectories(
-            spec,
-            arm.motions,
-            margin_m=DEFAULT_MARGIN_M,
-            cover=cell.cover_shape or True,
-            parts=cell.extras.get("audit_parts"),
-            parts_collide=True,
-        )
         out.update(
-            collisions=report.collisions,
-            collision_motions=report.flagged_motions,
-            audited_motions=report.motions,
-            audited_samples=report.samples,
-            allowed_samples=report.allowed_samples,
-            allowed_near_cover=report.allowed_near_cover,
-            collision_pairs={f"{a}-{b}": s.samples for (a, b), s in report.by_pair.items()},
-            audit_wall_s=round(time.perf_counter() - t0, 1),
+            audit_figures(
+                spec,
+                arm.motions,
+                cover=cell.cover_shape or True,
+                parts=cell.extras.get("audit_parts"),
+            )
         )
     return out
 

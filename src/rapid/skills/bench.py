@@ -202,7 +202,7 @@ def removal_trial(cfg: RemovalTrial) -> dict:
         absent = {k for k, p in world.ground_truth().parts.items() if p.state == PartState.MISSING}
         arm = None
         if cfg.audit:
-            from rapid.motion.audit import AuditingArm
+            from rapid.motion.audit import AuditingArm, audit_figures
             from rapid.run.audit_bench import twin_part_geoms
 
             parts_before = twin_part_geoms(world)
@@ -236,7 +236,11 @@ def removal_trial(cfg: RemovalTrial) -> dict:
                 s, cell, ids, split0, split1, n_plans0, time0, split_s0, coord_s0
             )
             if arm is not None:
-                motion.update(_audit_figures(spec, arm, cell, parts_before))
+                motion.update(
+                    audit_figures(
+                        spec, arm.motions, cover=cell.cover_shape or True, parts=parts_before
+                    )
+                )
             ev = store.events(plan_id=pid)
             starts = [e.part_id for e in ev if e.kind == "part.attempt_started"]
             removed_at = {e.part_id: e.seq for e in ev if e.kind == "part.removed"}
@@ -297,38 +301,6 @@ def _motion_figures(s, cell, ids, split0, split1, n_plans0, time0, split_s0, coo
         ],
         "split_s": round(stats.split_s - split_s0, 3),
         "coordinated_s": round(stats.coordinated_s - coord_s0, 3),
-    }
-
-
-def _audit_figures(spec, arm, cell, parts) -> dict:
-    """The executed motions checked in the collision model: the spec's margin, the cover as the
-    pack model has it, the fasteners as obstacles at their poses before the run (a removed one
-    stays an obstacle, which only adds counts near it)."""
-    import time
-
-    from rapid.motion.audit import audit_trajectories
-    from rapid.motion.collision import DEFAULT_MARGIN_M
-
-    t0 = time.perf_counter()
-    report = audit_trajectories(
-        spec,
-        arm.motions,
-        margin_m=DEFAULT_MARGIN_M,
-        cover=cell.cover_shape or True,
-        parts=parts,
-        parts_collide=True,
-    )
-    return {
-        "collisions": report.collisions,
-        "collision_motions": report.flagged_motions,
-        "audited_motions": report.motions,
-        "audited_samples": report.samples,
-        "allowed_samples": report.allowed_samples,
-        "allowed_near_cover": report.allowed_near_cover,
-        "collision_pairs": {
-            f"{a}-{b}": st.samples for (a, b), st in sorted(report.by_pair.items())
-        },
-        "audit_wall_s": round(time.perf_counter() - t0, 2),
     }
 
 
