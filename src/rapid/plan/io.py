@@ -13,7 +13,7 @@ import os
 import re
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import pydantic
 
@@ -69,11 +69,24 @@ def _problems(exc: pydantic.ValidationError, prefix: str = "") -> list[tuple[str
     return problems
 
 
-def _raise(problems: list[tuple[str, str]], source: str) -> None:
+def _raise(problems: list[tuple[str, str]], source: str) -> NoReturn:
     path, msg = problems[0]
     more = f" (and {len(problems) - 1} more problem(s))" if len(problems) > 1 else ""
     where = f"{source}: " if source else ""
     raise PlanError(f"{where}{msg}{more}", path=path, errors=problems)
+
+
+def _as_json_object(data: Any, what: str, source: str) -> str:
+    """`data` as JSON text for strict validation; `PlanError` at `<root>` when it is not an
+    object or not a JSON document (NaN, a non-JSON type, nested too deeply)."""
+    if not isinstance(data, dict):
+        _raise([("<root>", f"{what}, got {type(data).__name__}")], source)
+    try:
+        return json.dumps(data, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        _raise([("<root>", f"not a JSON document: {exc}")], source)
+    except RecursionError:
+        _raise([("<root>", "not a JSON document: nested too deeply")], source)
 
 
 def plan_from_dict(data: Any, source: str = "") -> Plan:
@@ -81,14 +94,7 @@ def plan_from_dict(data: Any, source: str = "") -> Plan:
 
     Validation is strict as JSON is: a string is never a number or a boolean, nor a float an int.
     """
-    if not isinstance(data, dict):
-        _raise([("<root>", f"a plan is a JSON object, got {type(data).__name__}")], source)
-    try:
-        text = json.dumps(data, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        _raise([("<root>", f"not a JSON document: {exc}")], source)
-    except RecursionError:
-        _raise([("<root>", "not a JSON document: nested too deeply")], source)
+    text = _as_json_object(data, "a plan is a JSON object", source)
     try:
         # Strict JSON validation: "1.5" is not a number and "true" is not a boolean.
         return Plan.model_validate_json(text, strict=True)
@@ -196,14 +202,7 @@ def save_plan(plan: Plan, path: str | os.PathLike[str]) -> Path:
 def pack_from_dict(data: Any, source: str = "") -> PackDescription:
     """Validate a decoded pack description (JSON or TOML); `PlanError` lists every problem with
     its path (`fasteners[2].type`), as `plan_from_dict` does for a plan."""
-    if not isinstance(data, dict):
-        _raise([("<root>", f"a pack description is an object, got {type(data).__name__}")], source)
-    try:
-        text = json.dumps(data, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        _raise([("<root>", f"not a JSON document: {exc}")], source)
-    except RecursionError:
-        _raise([("<root>", "not a JSON document: nested too deeply")], source)
+    text = _as_json_object(data, "a pack description is an object", source)
     try:
         return PackDescription.model_validate_json(text, strict=True)
     except pydantic.ValidationError as exc:
