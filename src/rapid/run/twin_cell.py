@@ -96,11 +96,8 @@ def twin_cover_shape(world):
     twin pack's cover geometry: its raised panel and the lower flange the cover fasteners sit
     on (a flat box at the pack's height would hold every seated socket inside it)."""
     from rapid.cell.mjcf import CoverShape
-    from rapid.twin.cover import CoverGeometry
 
-    g = getattr(world, "_cover_geometry", None)
-    if not isinstance(g, CoverGeometry):
-        return None
+    g = world.cover_geometry
     return CoverShape(
         top_z=float(g.top_z),
         flange_z=float(g.flange_z),

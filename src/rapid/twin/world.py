@@ -482,6 +482,12 @@ class World:
         return self._version
 
     @property
+    def cover_geometry(self) -> CoverGeometry:
+        """The top cover's shape (raised panel, flange, lip) as the pack description and the
+        parts' nominal poses give it: the pack model the collision checks share, not truth."""
+        return self._cover_geometry
+
+    @property
     def arm_truth(self) -> ArmTruth:
         """GROUND TRUTH: this cell's true kinematics (the twin's devices place the tool and the
         camera with it; the robot's code never reads it)."""
