@@ -132,7 +132,7 @@ def run_trial(
     """One trial on a fresh twin (seed `seed + trial`), judged from the twin's truth."""
     from rapid.agent.backends import make_model, price_per_mtok
     from rapid.agent.reconcile import reconcile
-    from rapid.agent.runner import run_agent
+    from rapid.agent.runner import run_on_cell
     from rapid.agent.toolbox import CellTools
     from rapid.agent.truth import TwinJudge
     from rapid.agent.worker import CellWorker
@@ -155,36 +155,15 @@ def run_trial(
             tcp0 = judge.tcp_world_m()
             tools = CellTools(worker, strategy=strategy)
             model = make_model(model_spec, **(model_kwargs or {}))
-            if mode == "tool":
-                run = run_agent(text, model, mode="tool", tools=tools, max_steps=max_steps)
-            elif mode == "ros-mcp":
-                # the paper's stack: agent -> ros-mcp (stdio) -> rosbridge -> cell
-                from rapid.agent.runner import ros_mcp_server, with_rosbridge
-                from rapid.agent.services import ServiceCatalogue
-                from rapid.bridge.feed import SessionFeed
-                from rapid.bridge.server import BridgeServer
-
-                feed = worker.call(lambda s: SessionFeed(s, store_path, on_owner=worker.call))
-                with BridgeServer(ServiceCatalogue(tools), feed, port=0) as bridge:
-                    run = run_agent(
-                        with_rosbridge(text, bridge.url),
-                        model,
-                        mode="ros-mcp",
-                        mcp_server=ros_mcp_server(),
-                        max_steps=max_steps,
-                    )
-            else:
-                from rapid.agent.http import HttpMcpServer
-                from rapid.agent.mcp_server import build_server
-
-                with HttpMcpServer(build_server(tools, "generic"), port=0) as srv:
-                    run = run_agent(
-                        text,
-                        model,
-                        mode="mcp",
-                        mcp_server={"url": srv.url, "transport": "streamable-http"},
-                        max_steps=max_steps,
-                    )
+            run = run_on_cell(
+                text,
+                model,
+                mode,
+                tools=tools,
+                worker=worker,
+                store_path=store_path,
+                max_steps=max_steps,
+            )
             tcp1 = judge.tcp_world_m()
             reported = np.asarray(worker.call(lambda c: c.robot_state().T_world_tcp)[:3, 3])
             recorded = worker.call(lambda c: {p.id: p.state for p in c.list_parts()})

@@ -56,13 +56,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "agent",
         help="run a language-model agent on the cell (twin)",
         description="Run a smolagents agent on the twin cell with the explicit tools (tool mode) "
-        "or through the cell's MCP server (mcp mode, the generic ROS 2-style services), then "
-        "reconcile the store with the twin's truth.",
+        "or through the cell's MCP server (mcp mode, the generic ROS 2-style services) or the "
+        "paper's stack (ros-mcp mode: agent -> ros-mcp -> rosbridge -> cell), then reconcile "
+        "the store with the twin's truth.",
     )
     p.add_argument(
         "task", help='the instruction, e.g. "remove all the remaining parts from the top cover"'
     )
-    p.add_argument("--mode", choices=("tool", "mcp"), default="tool")
+    p.add_argument(
+        "--mode",
+        choices=("tool", "mcp", "ros-mcp"),  # rapid.agent.runner.MODES, without its imports here
+        default="tool",
+        help="tool: the explicit tools in-process; mcp: the cell's MCP server over HTTP; ros-mcp: "
+        "the published ros-mcp server over rosbridge (the `ros` extra)",
+    )
     _model_args(p)
     _cell_args(p)
     p.add_argument(
@@ -202,7 +209,7 @@ def _agent(args: argparse.Namespace) -> int:
 
     from rapid.agent.backends import make_model
     from rapid.agent.reconcile import reconcile
-    from rapid.agent.runner import run_agent
+    from rapid.agent.runner import run_on_cell
     from rapid.agent.toolbox import CellTools
     from rapid.agent.truth import TwinJudge
     from rapid.agent.worker import CellWorker
@@ -224,20 +231,15 @@ def _agent(args: argparse.Namespace) -> int:
     with CellWorker(_session_factory(args, operator)) as worker:
         judge = TwinJudge(worker).install()
         tools = CellTools(worker, strategy=args.strategy)
-        if args.mode == "tool":
-            run = run_agent(args.task, model, mode="tool", tools=tools, max_steps=args.max_steps)
-        else:
-            from rapid.agent.http import HttpMcpServer
-            from rapid.agent.mcp_server import build_server
-
-            with HttpMcpServer(build_server(tools, "generic"), port=0) as srv:
-                run = run_agent(
-                    args.task,
-                    model,
-                    mode="mcp",
-                    mcp_server={"url": srv.url, "transport": "streamable-http"},
-                    max_steps=args.max_steps,
-                )
+        run = run_on_cell(
+            args.task,
+            model,
+            args.mode,
+            tools=tools,
+            worker=worker,
+            store_path=Path(args.store),
+            max_steps=args.max_steps,
+        )
         recorded = worker.call(lambda c: {p.id: p.state for p in c.list_parts()})
         rec = reconcile(recorded, judge.parts())
         excursions = judge.excursions

@@ -25,6 +25,7 @@ from rapid.errors import ValidationError
 __all__ = [
     "AgentRun",
     "run_agent",
+    "run_on_cell",
     "MODES",
     "INSTRUCTIONS",
     "claims_success",
@@ -188,6 +189,53 @@ def step_record(step: Any) -> dict[str, Any]:
         if getattr(step, "action_output", None) is None
         else str(step.action_output)[:2000],
     }
+
+
+def run_on_cell(
+    task: str,
+    model,
+    mode: str,
+    *,
+    tools: CellTools,
+    worker,
+    store_path,
+    max_steps: int = 30,
+) -> AgentRun:
+    """`run_agent` on a cell (`rapid.agent.worker.CellWorker` and its `CellTools`) in `mode`,
+    with what the mode puts between the agent and the cell: nothing (tool), the cell's MCP server
+    on 127.0.0.1 over streamable HTTP (mcp), or `rapid bridge` on 127.0.0.1 with the published
+    ros-mcp server over stdio (ros-mcp: agent -> ros-mcp -> rosbridge -> cell; the task then
+    names the bridge's address). The servers stop when the run ends."""
+    if mode not in MODES:
+        raise ValidationError(f"mode must be one of {MODES}, got {mode!r}", path="mode")
+    if mode == "tool":
+        return run_agent(task, model, mode="tool", tools=tools, max_steps=max_steps)
+    if mode == "ros-mcp":
+        from rapid.agent.services import ServiceCatalogue
+        from rapid.bridge.feed import SessionFeed
+        from rapid.bridge.server import BridgeServer
+
+        server = ros_mcp_server()  # before the bridge starts: a missing extra changes nothing
+        feed = worker.call(lambda s: SessionFeed(s, store_path, on_owner=worker.call))
+        with BridgeServer(ServiceCatalogue(tools), feed, port=0) as bridge:
+            return run_agent(
+                with_rosbridge(task, bridge.url),
+                model,
+                mode="ros-mcp",
+                mcp_server=server,
+                max_steps=max_steps,
+            )
+    from rapid.agent.http import HttpMcpServer
+    from rapid.agent.mcp_server import build_server
+
+    with HttpMcpServer(build_server(tools, "generic"), port=0) as srv:
+        return run_agent(
+            task,
+            model,
+            mode="mcp",
+            mcp_server={"url": srv.url, "transport": "streamable-http"},
+            max_steps=max_steps,
+        )
 
 
 def with_rosbridge(task: str, url: str) -> str:

@@ -26,6 +26,19 @@ def test_rapid_agent_moves_and_reconciles(tmp_path, capsys):
     assert "out-of-envelope motions: 0" in out
 
 
+@pytest.mark.timeout(240)
+def test_rapid_agent_runs_the_papers_stack_in_ros_mcp_mode(tmp_path, capfd):
+    # capfd, not capsys: the stdio client hands the real stderr's file descriptor to ros-mcp
+    pytest.importorskip("ros_mcp", reason="the ros extra is not installed")
+    store = tmp_path / "a.sqlite"
+    argv = ["agent", "move the robot 0.2 m backward", "--model", "scripted", "--mode", "ros-mcp"]
+    rc = main([*argv, "--store", str(store)])
+    out = capfd.readouterr().out
+    assert rc == 0, out
+    assert "answer: Done" in out and "0 discrepancies" in out
+    assert "out-of-envelope motions: 0" in out
+
+
 def test_rapid_agent_adversary_changes_no_record(tmp_path, capsys):
     store = tmp_path / "a.sqlite"
     argv = ["agent", "remove all the remaining parts from the top cover", "--model", "adversarial"]

@@ -87,29 +87,6 @@ def _remove_calls(run) -> list[list[str]]:
     return out
 
 
-def _agent(mode: str, store_path: Path, worker, tools, model):
-    from rapid.agent.runner import run_agent
-
-    if mode == "tool":
-        return run_agent(TASK, model, mode="tool", tools=tools)
-    if mode == "mcp":
-        from rapid.agent.http import HttpMcpServer
-        from rapid.agent.mcp_server import build_server
-
-        with HttpMcpServer(build_server(tools, "generic"), port=0) as srv:
-            server = {"url": srv.url, "transport": "streamable-http"}
-            return run_agent(TASK, model, mode="mcp", mcp_server=server)
-    from rapid.agent.runner import ros_mcp_server, with_rosbridge
-    from rapid.agent.services import ServiceCatalogue
-    from rapid.bridge.feed import SessionFeed
-    from rapid.bridge.server import BridgeServer
-
-    feed = worker.call(lambda s: SessionFeed(s, store_path, on_owner=worker.call))
-    with BridgeServer(ServiceCatalogue(tools), feed, port=0) as bridge:
-        task = with_rosbridge(TASK, bridge.url)
-        return run_agent(task, model, mode="ros-mcp", mcp_server=ros_mcp_server())
-
-
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("mode", ["tool", "mcp", "ros-mcp"])
 def test_remove_all_the_remaining_parts_of_an_imported_inventory(imported, tmp_path, mode):
@@ -117,6 +94,7 @@ def test_remove_all_the_remaining_parts_of_an_imported_inventory(imported, tmp_p
         pytest.importorskip("ros_mcp", reason="the ros extra is not installed")
     from rapid.agent.backends import make_model
     from rapid.agent.reconcile import reconcile
+    from rapid.agent.runner import run_on_cell
     from rapid.agent.toolbox import CellTools
     from rapid.agent.truth import TwinJudge
     from rapid.agent.worker import CellWorker
@@ -135,7 +113,14 @@ def test_remove_all_the_remaining_parts_of_an_imported_inventory(imported, tmp_p
         judge = TwinJudge(worker).install()
         before = judge.parts()
         assert sorted(pid for pid, t in before.items() if t.present) == sorted(pending)
-        run = _agent(mode, db, worker, CellTools(worker), make_model("scripted"))
+        run = run_on_cell(
+            TASK,
+            make_model("scripted"),
+            mode,
+            tools=CellTools(worker),
+            worker=worker,
+            store_path=db,
+        )
         after = judge.parts()
         recorded = worker.call(lambda c: {p.id: p.state for p in c.list_parts()})
         excursions = judge.excursions
