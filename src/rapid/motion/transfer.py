@@ -17,6 +17,8 @@
   force-mode descent; IK every 5 mm, gantry fixed, no branch jump) and the contact itself.
 - `neighbourhood_ok(q, reach_m)`: the configuration and the TCP moved by `reach_m` along the
   world's x and y (the servo's steps around a view pose) all free.
+- `direct_route_ok(q0, q1)`: whether the transfer has a route of straight segments (no detour,
+  no search): what the cell prefers when it chooses among free configurations.
 - `plan(q0, q1) -> TransferPlan`: the transfer between two configurations. The real gantry is
   commanded point to point and the UR driver refuses a segment that moves the gantry and the arm
   together (`rapid.devices.ur16e`), so with `split=True` a transfer that moves both is planned as
@@ -380,6 +382,23 @@ class CellMotion:
             if not self.segment_ok(q, best):
                 return False
         return True
+
+    def direct_route_ok(self, q0: np.ndarray, q1: np.ndarray) -> bool:
+        """Whether `plan(q0, q1)` has a route of straight segments between two free
+        configurations: the one joint segment where only the gantry or only the arm moves (or the
+        move is not split), else the gantry first (the arm in q0's posture) or the arm first (in
+        q1's). A choice of configuration that keeps this is cheap to plan (no detour, no search)
+        and quick to run."""
+        q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
+        dg = abs(q1[0] - q0[0]) > _STILL
+        darm = bool(np.any(np.abs(q1[1:] - q0[1:]) > _STILL))
+        if not (self.split and dg and darm):
+            return self.segment_ok(q0, q1)
+        for posture in (q0[1:], q1[1:]):
+            qa, qb = np.concatenate([[q0[0]], posture]), np.concatenate([[q1[0]], posture])
+            if self.segment_ok(q0, qa) and self.segment_ok(qa, qb) and self.segment_ok(qb, q1):
+                return True
+        return False
 
     # ---- transfers -----------------------------------------------------------------------------
     def _timed(self, kind: str, path: np.ndarray) -> Phase:

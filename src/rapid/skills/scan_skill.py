@@ -55,7 +55,9 @@ def _free_views(cell, views) -> tuple[list, int]:
     """The scan's views with the configurations the cell moves to: at the same TCP pose (the
     same camera pose), the candidate the collision model accepts that is quickest to reach from
     the previous view (gantry-only and arm-only phases) and occludes the image no more than the
-    planned one (`arm_in_view`); without any free one the view is left out. Returns (views, how
+    planned one (`arm_in_view`), preferring one reached by straight segments
+    (`CellMotion.direct_route_ok`: a detour costs a search and cell time); without any free one
+    the view is left out. Returns (views, how
     many were left out)."""
     from dataclasses import replace
 
@@ -70,13 +72,17 @@ def _free_views(cell, views) -> tuple[list, int]:
         occlusion = arm_in_view(cell.spec, planned, view.T_world_camera)
         res = cell.ik().solve(fk_tcp(cell.spec, planned), q_prev)
         chosen = None
+        prefer_direct = motion.config_ok(q_prev, resting=False)
         for i in motion.order(res, q_prev) if len(res) else ():
             q = res.q[i]
             if motion.config_ok(q, resting=False) and (
                 arm_in_view(cell.spec, q, view.T_world_camera) <= occlusion + 1e-9
             ):
-                chosen = q
-                break
+                if not prefer_direct or motion.direct_route_ok(q_prev, q):
+                    chosen = q
+                    break
+                if chosen is None:
+                    chosen = q  # free, but reached only by a detour: kept if none is direct
         if chosen is None and motion.config_ok(planned, resting=False):
             chosen = planned
         if chosen is None:

@@ -135,3 +135,29 @@ def test_rest_to_rest_is_the_verified_trapezoid_without_the_verification(spec):
         assert fast.duration_s == pytest.approx(checked.duration_s, rel=1e-9)
         np.testing.assert_allclose(fast.q, checked.q, atol=1e-12)
         assert max(limit_ratios(spec, fast).values()) <= 1.0
+
+
+def test_direct_route_ok_tells_a_candidate_reached_straight_from_one_needing_a_search(
+    spec, motion
+):
+    # two scan views of the demo: the quickest free configuration of the second is reached only
+    # by a search (the forearm passes the 6 in extension inside the margin on every detour)
+    q_from = np.array([0.55, 3.03, -2.08, -1.19, 3.27, -4.82, 1.78])
+    q_quick = np.array([0.55, 2.56, -1.55, -1.89, 3.44, -2.15, 1.78])
+    assert motion.config_ok(q_from) and motion.config_ok(q_quick)
+    assert not motion.direct_route_ok(q_from, q_quick)
+    assert "rrt" in motion.plan(q_from, q_quick).route
+
+    from rapid.kinematics.gantry import GantryIK
+
+    res = GantryIK(spec).solve(fk_tcp(spec, q_quick), q_from)
+    direct = [
+        res.q[i]
+        for i in motion.order(res, q_from)
+        if motion.config_ok(res.q[i]) and motion.direct_route_ok(q_from, res.q[i])
+    ]
+    assert direct, "no candidate of the same pose is reached by straight segments"
+    plan = motion.plan(q_from, direct[0])
+    assert plan.route == "direct" and len(plan.phases) == 1
+    assert np.allclose(fk_tcp(spec, direct[0]), fk_tcp(spec, q_quick), atol=1e-6)
+    assert motion.path_ok(plan.phases[0].path)
