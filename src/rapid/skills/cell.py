@@ -197,10 +197,11 @@ class Cell:
                 return res.best
             return res.q[int(np.argmin(res.joint_distance))]
         motion = self.motion()
-        # among the accepted candidates, the first reached by straight segments (a detour costs
-        # a search and cell time), else the first accepted
-        prefer_direct = motion.config_ok(q0)
-        fallback = None
+        # the first accepted candidate in that order, with no preference for one reached by
+        # straight segments (as the scan's views have): the servo's reference cancels the arm's
+        # kinematic error of the family its views and tasks share, and that preference changes
+        # the family from one fastener to the next (2.0 mm at contact instead of < 1.2 mm,
+        # tests/integration/skills/test_skills_servo_reference.py)
         for i in motion.order(res, q0, "time" if closest else "ik"):
             q = res.q[i]
             # a bare pose (a jog, a taught pose on a head) may rest on a head; a task's hover
@@ -212,12 +213,7 @@ class Cell:
                 continue
             if neighbourhood_m > 0 and not motion.neighbourhood_ok(q, neighbourhood_m):
                 continue
-            if not prefer_direct or resting or motion.direct_route_ok(q0, q):
-                return q.copy()
-            if fallback is None:
-                fallback = q.copy()
-        if fallback is not None:
-            return fallback
+            return q.copy()
         raise UnreachableError(
             f"no collision-free joint solution for the TCP at "
             f"{np.round(T_world_tcp[:3, 3], 4).tolist()} ({len(res)} IK candidates)"
