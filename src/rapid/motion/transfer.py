@@ -28,7 +28,7 @@
   home posture. An arm-only phase whose straight joint segment is blocked takes a detour: the
   wrist joints first, or the shoulder and elbow first, or up and over (the TCP lifted above both
   ends by the same heights, across, down); only then is it planned by RRT-Connect with the gantry
-  pinned (random, on a wall-clock budget: the one part of a run that is not reproducible). A phase of one segment is timed rest-to-rest
+  pinned (seeded by its ends, on a budget of extensions: the same query gives the same path). A phase of one segment is timed rest-to-rest
   (time-optimal); through via points TOPP-RA blends them where its samples check, else
   rest-to-rest at each vertex (`rapid.motion.timing`), always within the joint speed and
   acceleration limits.

@@ -57,9 +57,11 @@ def audit_demo(
     strategy: str = "servo_retry",
     spec: CellSpec | None = None,
     settings: Sequence[AuditSetting] = DEMO_SETTINGS,
+    motion: str = "direct",
 ) -> tuple[dict[str, Any], dict[str, AuditReport]]:
     """Run the demo's removal on a fresh twin (Ioniq 5 template, pack `seed`) with every arm
-    motion recorded by `AuditingArm`, then audit the record in each of `settings`.
+    motion recorded by `AuditingArm`, then audit the record in each of `settings`; `motion`: the
+    cell's motion mode ("planned" or "direct", `rapid.skills.cell`).
 
     Returns (the run's figures: removed, parts, motions, simulated minutes, wall seconds; the
     reports by setting name). The parts are checked at their poses before the run (a part
@@ -81,6 +83,7 @@ def audit_demo(
         store.import_plan(ioniq5(spec), actor="audit")
         pid = store.plan_ids()[0]
         cell = build_twin_cell(spec, store.export_plan(pid), seed=seed)
+        cell.motion_mode = motion
         parts = twin_part_geoms(cell.extras["world"])
         arm = AuditingArm(cell.arm)
         cell.arm = arm
@@ -111,6 +114,7 @@ def audit_demo(
         "steps": list(steps),
         "seed": seed,
         "strategy": strategy,
+        "motion": motion,
         "max_parts": max_parts,
         "status": str(run.status),
         "removed": removed,

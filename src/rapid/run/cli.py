@@ -202,6 +202,13 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
         help="removal strategy (default servo_retry)",
     )
     a.add_argument(
+        "--motion",
+        choices=("direct", "planned"),
+        default="direct",
+        help="the cell's motion (default direct, the unchecked joint moves the audit first "
+        "measured; planned: every motion planned and checked)",
+    )
+    a.add_argument(
         "--candidates",
         action="store_true",
         help="also measure the collision-free IK choice for every fastener of --steps",
@@ -229,10 +236,16 @@ def _bench_motion_audit(args: argparse.Namespace) -> int:
     console = Console()
     spec = CellSpec.default()
     figures, reports = audit_demo(
-        steps=steps, max_parts=args.max_parts, seed=args.seed, strategy=args.strategy, spec=spec
+        steps=steps,
+        max_parts=args.max_parts,
+        seed=args.seed,
+        strategy=args.strategy,
+        spec=spec,
+        motion=args.motion,
     )
     console.print(
-        f"motion-audit: steps {','.join(steps)}, seed {args.seed}, {args.strategy}: removed "
+        f"motion-audit: steps {','.join(steps)}, seed {args.seed}, {args.strategy}, "
+        f"{args.motion} motion: removed "
         f"{figures['removed']} of {figures['parts']} parts, {figures['motions_recorded']} motions "
         f"recorded, {figures['simulated_min']:.2f} min simulated (motion "
         f"{figures['motion_min']:.2f}), run {figures['run_wall_s']:.0f} s wall"

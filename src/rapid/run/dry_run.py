@@ -2,8 +2,9 @@
 
 The plan is what the job would command, in its order: the scan's views (when the strategy needs
 vision), then per robot step the fasteners in their visit order (the same TSP as the job), each with
-its transfer to the hover pose above the head (closed-form IK nearest the previous configuration,
-a synchronised joint move within the spec's speed and acceleration limits), the straight approach,
+its transfer to the hover pose above the head (in the cell's motion mode: planned, the hover whose
+line down to the head is free and the checked transfer there; direct, the closed-form IK nearest
+the previous configuration and a synchronised joint move within the spec's limits), the straight approach,
 the force-mode descent, the unscrewing (an estimate from the fastener's thread) and the retract.
 Nothing is skipped in silence: a target outside the envelope or without a joint solution is listed
 as refused with its reason, a part without a pose as missing (the job's scan would find it), a
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rapid.cell.spec import CellSpec
-from rapid.errors import DeviceError, KinematicsError, WorkspaceViolation
+from rapid.errors import DeviceError, KinematicsError, PlanningError, WorkspaceViolation
 from rapid.plan.models import Actor, Plan
 
 __all__ = ["JobPlan", "PlannedStep", "Refusal", "plan_job", "print_plan", "unscrew_estimate_s"]
@@ -153,6 +154,7 @@ def plan_job(
     """Plan the job's motions on `cell` from its measured state; moves nothing (see the module)."""
     from rapid.sequencing.order import order_tasks
     from rapid.skills.removal import ApproachParams, task_pose
+    from rapid.skills.removal.poses import solve_task
 
     job = JobPlan()
     q = _read_devices(spec, cell, job)
@@ -185,13 +187,15 @@ def plan_job(
         for i in order:
             part, p_world = posed[int(i)], pts[int(i)]
             T_task = task_pose(spec, p_world, q)
-            T_hover = T_task.copy()
-            T_hover[:3, 3] = p_world - approach.hover_m * T_task[:3, 2]
             try:
-                q_hover = cell.solve(T_hover, q_from=q)
-                cell.solve(T_task, q_from=q_hover)
-                t_move = _transfer(spec, q, q_hover)
-            except (WorkspaceViolation, KinematicsError, DeviceError) as exc:
+                # as the removal skills choose it (a reachable yaw; in planned mode a hover whose
+                # line down to the head is free, reached by the planned, checked transfer)
+                _, q_hover = solve_task(cell, T_task, approach.hover_m)
+                if cell.motion_mode == "planned":
+                    t_move = cell.motion().plan(q, q_hover).duration_s
+                else:
+                    t_move = _transfer(spec, q, q_hover)
+            except (WorkspaceViolation, KinematicsError, PlanningError, DeviceError) as exc:
                 job.refused.append(Refusal(f"transfer to {part.id}", part.id, str(exc)))
                 continue
             line = approach.hover_m - approach.above_m

@@ -28,6 +28,7 @@ from pathlib import Path
 __all__ = [
     "run_bench",
     "BENCH_STRATEGIES",
+    "WALL_CLOCK_FIELDS",
     "RemovalTrial",
     "removal_trial",
     "removal_trials",
@@ -35,6 +36,11 @@ __all__ = [
 ]
 
 BENCH_STRATEGIES = ("taught", "taught_2.5in", "vision", "servo", "servo_retry")
+
+WALL_CLOCK_FIELDS = ("plan_ms", "plan_ms_per_fastener", "plan_cpu_ms_per_fastener", "audit_wall_s")
+"""The fields of a trial's result measured where it ran (planning's wall and CPU time, the
+audit's wall time): the rest of a result is a pure function of the trial's config and seed,
+the same serial, in processes and on Ray."""
 
 
 @dataclass(frozen=True)

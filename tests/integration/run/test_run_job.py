@@ -55,9 +55,14 @@ def test_dry_run_plans_the_job_and_moves_nothing() -> None:
     planned = {s.id: s for s in job.steps}
     assert planned["s02"].planned == planned["s02"].parts == 68
     assert job.scan_views > 10 and job.scan_s > 0
-    # a fastener without a pose is listed for the scan, never skipped in silence
+    # a fastener without a pose is listed for the scan, never skipped in silence; one whose task
+    # has no collision-free configuration is listed as refused, with the planner's reason (the
+    # job hands those to the operator)
     assert job.missing_poses == ["s01.large_screw08"]
-    assert planned["s01"].planned + len(job.missing_poses) == planned["s01"].parts
+    refused = [r for r in job.refused if r.part_id and r.part_id.startswith("s01.")]
+    assert all("collision-free" in r.reason for r in refused)
+    assert len({r.part_id for r in refused}) == len(refused) and len(job.refused) == len(refused)
+    assert planned["s01"].planned + len(refused) + len(job.missing_poses) == planned["s01"].parts
     assert all(s.motion_s > 0 and s.unscrew_s > 0 for s in planned.values())
     assert not job.problems
 
@@ -82,9 +87,11 @@ def test_dry_run_against_a_sim_cell_toml_leaves_the_store_as_it_was(tmp_path: Pa
     db = out / "rapid.sqlite"
     before = _digest(db)
     capsys.readouterr()
-    assert main(["run", *args, "--dry-run", "--resume"]) == 0
+    rc = main(["run", *args, "--dry-run", "--resume"])
     text = capsys.readouterr().out
     assert "nothing moves, nothing is written" in text and "gantry" in text
+    # exit 1 exactly when it lists refused motions (s01's large screws without a free task)
+    assert rc == (1 if " refused" in text else 0), text
     assert _digest(db) == before
     with Store.open(db, readonly=True) as store:
         assert len(store.runs()) == 1

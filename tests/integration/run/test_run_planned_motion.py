@@ -34,7 +34,7 @@ def test_planned_motion_removes_fasteners_with_no_collision(tmp_path: Path) -> N
 
 @pytest.mark.timeout(900)
 def test_the_same_audit_of_direct_motion_counts_collisions(tmp_path: Path) -> None:
-    report = _run(tmp_path / "direct", "--audit")
+    report = _run(tmp_path / "direct", "--motion", "direct", "--audit")
     motion = report["motion"]
     assert motion["mode"] == "direct" and motion["planned_motions"] == 0
     assert motion["plan_ms_median"] is None and motion["plan_ms_per_part_median"] is None

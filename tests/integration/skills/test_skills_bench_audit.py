@@ -16,6 +16,6 @@ def test_a_planned_audited_trial_counts_no_collision_and_a_direct_one_does() -> 
     assert planned["collisions"] == 0, planned["collision_pairs"]
     assert planned["allowed_samples"] > 0  # the socket on its seated fastener, counted apart
 
-    direct = removal_trial(RemovalTrial("servo", 0, max_parts=1, audit=True))
+    direct = removal_trial(RemovalTrial("servo", 0, max_parts=1, motion="direct", audit=True))
     assert direct["collisions"] > 0 and direct["collision_pairs"]
     assert sum(direct["collision_pairs"].values()) >= direct["collisions"]

@@ -9,7 +9,7 @@ import pytest
 from rapid.campaign import run_campaign
 from rapid.cli import main
 from rapid.errors import ValidationError
-from rapid.skills.bench import RemovalTrial, removal_trials
+from rapid.skills.bench import WALL_CLOCK_FIELDS, RemovalTrial, removal_trials
 
 # taught-in poses, 2 fasteners per pack: the cheapest trials that still build a twin, a store and
 # a session, teach, plan, unscrew and judge (about 2 s each)
@@ -17,12 +17,11 @@ TRIALS = dict(strategies=["taught"], trials=2, seed=3, max_parts=2)
 
 
 def _lines(res) -> list[str]:
-    """The result rows without the simulated time, which the twin does not reproduce exactly
-    (its force-mode follower is a wall-clock thread: rapid.skills.bench, `sim_s`)."""
+    """The result rows without the planning's wall and CPU times, measured where the trial ran
+    (`WALL_CLOCK_FIELDS`); everything else, the simulated time included, is reproduced."""
     out = []
     for r in res.records:
-        d = dict(r.result)
-        d.pop("sim_s")
+        d = {k: v for k, v in r.result.items() if k not in WALL_CLOCK_FIELDS}
         out.append(json.dumps({"key": r.key, "result": d}, sort_keys=True))
     return out
 
@@ -38,11 +37,11 @@ def test_removal_trials_give_the_same_rows_serial_in_processes_and_on_ray():
     assert [r.result["n"] for r in serial.records] == [2, 2]
     procs = run_campaign(plan, workers=2, progress=False)
     assert _lines(procs) == _lines(serial)
-    assert _sim_s(procs) == pytest.approx(_sim_s(serial), abs=0.05)
+    assert _sim_s(procs) == _sim_s(serial)
     pytest.importorskip("ray")
     on_ray = run_campaign(plan, workers=2, ray="", progress=False)
     assert _lines(on_ray) == _lines(serial)
-    assert _sim_s(on_ray) == pytest.approx(_sim_s(serial), abs=0.05)
+    assert _sim_s(on_ray) == _sim_s(serial)
 
 
 def test_the_bench_command_streams_and_resumes(tmp_path, capsys):

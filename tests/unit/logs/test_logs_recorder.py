@@ -68,6 +68,7 @@ def test_a_refused_motion_is_refused_by_the_wrapper_and_nothing_is_recorded(twin
 def test_an_executed_trajectory_is_recorded_from_the_call_on_the_cell_clock(twin_cell):
     from rapid.twin.arm import trapezoid_trajectory
 
+    twin_cell.motion_mode = "direct"  # one synchronised joint move: the trapezoid below
     rec = RunRecorder.attach(twin_cell)
     twin_cell.clock.add(5.0, "operator")
     q0 = twin_cell.arm.joint_positions()

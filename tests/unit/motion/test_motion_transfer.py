@@ -137,9 +137,7 @@ def test_rest_to_rest_is_the_verified_trapezoid_without_the_verification(spec):
         assert max(limit_ratios(spec, fast).values()) <= 1.0
 
 
-def test_direct_route_ok_tells_a_candidate_reached_straight_from_one_needing_a_search(
-    spec, motion
-):
+def test_direct_route_ok_tells_a_candidate_reached_straight_from_one_needing_a_search(spec, motion):
     # two scan views of the demo: the quickest free configuration of the second is reached only
     # by a search (the forearm passes the 6 in extension inside the margin on every detour)
     q_from = np.array([0.55, 3.03, -2.08, -1.19, 3.27, -4.82, 1.78])
