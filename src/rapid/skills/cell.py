@@ -12,8 +12,8 @@ durations are added to the clock. Two motion modes (`Cell.motion_mode`):
   the servo's neighbourhood free where asked); transfers planned and checked
   (`rapid.motion.transfer.CellMotion`) in gantry-only and arm-only phases, timed within the joint
   limits and executed as trajectories; straight lines checked before they run. It is not yet the
-  default: it costs the demo about three times the wall time and some strategies lose fasteners
-  against direct motion (docs/motion.md, "Planned motion in the main job").
+  default: the taught strategy loses fasteners it cannot reach collision-free (docs/motion.md,
+  "The cell's motions").
 
 `motion_stats` keeps what planning and each kind of motion cost.
 """
