@@ -55,15 +55,34 @@ def test_dry_run_plans_the_job_and_moves_nothing() -> None:
     planned = {s.id: s for s in job.steps}
     assert planned["s02"].planned == planned["s02"].parts == 68
     assert job.scan_views > 10 and job.scan_s > 0
-    # a fastener without a pose is listed for the scan, never skipped in silence; one whose task
-    # has no collision-free configuration is listed as refused, with the planner's reason (the
-    # job hands those to the operator)
+    # a fastener without a pose is listed for the scan, never skipped in silence
     assert job.missing_poses == ["s01.large_screw08"]
-    refused = [r for r in job.refused if r.part_id and r.part_id.startswith("s01.")]
-    assert all("collision-free" in r.reason for r in refused)
-    assert len({r.part_id for r in refused}) == len(refused) and len(job.refused) == len(refused)
-    assert planned["s01"].planned + len(refused) + len(job.missing_poses) == planned["s01"].parts
+    assert planned["s01"].planned + len(job.missing_poses) == planned["s01"].parts
     assert all(s.motion_s > 0 and s.unscrew_s > 0 for s in planned.values())
+    assert not job.problems
+
+
+def test_a_planned_dry_run_accounts_for_every_fastener() -> None:
+    """With planned motion the dry run chooses tasks as the removal skills do (a free approach,
+    a checked transfer): every fastener is planned, refused with the planner's reason (the job
+    hands those to the operator) or missing its pose, none skipped in silence."""
+    spec = CellSpec.default()
+    plan = ioniq5(spec)
+    cell = build_twin_cell(spec, plan, seed=0)
+    cell.motion_mode = "planned"
+    try:
+        q0 = cell.arm.joint_positions().copy()
+        job = plan_job(spec, plan, cell, steps=["s01", "s02"], strategy="servo_retry")
+        assert np.array_equal(cell.arm.joint_positions(), q0)
+    finally:
+        cell.close()
+    planned = {s.id: s for s in job.steps}
+    assert planned["s02"].planned == planned["s02"].parts == 68
+    refused = {r.part_id for r in job.refused}
+    assert len(refused) == len(job.refused) and all(r.reason for r in job.refused)
+    assert refused <= {p.id for st in plan.steps if st.id == "s01" for p in st.parts}
+    n = planned["s01"].planned + len(refused) + len(job.missing_poses)
+    assert n == planned["s01"].parts
     assert not job.problems
 
 
@@ -87,11 +106,9 @@ def test_dry_run_against_a_sim_cell_toml_leaves_the_store_as_it_was(tmp_path: Pa
     db = out / "rapid.sqlite"
     before = _digest(db)
     capsys.readouterr()
-    rc = main(["run", *args, "--dry-run", "--resume"])
+    assert main(["run", *args, "--dry-run", "--resume"]) == 0
     text = capsys.readouterr().out
     assert "nothing moves, nothing is written" in text and "gantry" in text
-    # exit 1 exactly when it lists refused motions (s01's large screws without a free task)
-    assert rc == (1 if " refused" in text else 0), text
     assert _digest(db) == before
     with Store.open(db, readonly=True) as store:
         assert len(store.runs()) == 1
