@@ -38,6 +38,12 @@ the fastener goes through, touching only the head; the model's flange is flat at
 seat height, the twin's seats vary by a few mm), with no fastener under it at `SEATED_COVER_CLEARANCE_M` or more (a socket that
 landed on the sheet itself, a miss, is nearer than that, and counts).
 
+The approach (the linear move straight before a force-mode descent) may end inside the margin of
+the fastener that descent seats on, never touching it (counted in `allowed_approach`): it stops
+the skills' 1 cm above the *estimated* head, and an estimate a few millimetres low puts that
+point within 5 mm of the real head, which the descent then meets at the force mode's speed. Any
+other pair, and any penetration of that fastener, counts.
+
 Units: m, rad. `q = [gantry_m, j1..j6]`.
 """
 
@@ -337,7 +343,9 @@ class AuditReport:
         non-allowed pair closer than the margin; colliding_samples: of those, penetrating (signed
         distance < 0); allowed_samples: samples whose only contacts are the socket on its seated
         fastener during force mode, or in force mode near the cover without touching it (of those,
-    allowed_near_cover: with the socket near the cover); by_pair: per geom pair (sorted names); penetrations_m: per
+    allowed_near_cover: with the socket near the cover); allowed_approach: approach samples whose only
+        pair is the socket within the margin of (not touching) the fastener the next descent seats
+        on; by_pair: per geom pair (sorted names); penetrations_m: per
         colliding sample its deepest penetration (> 0) [m]; by_kind: flagged motions per
         `MotionKind`; rebuilt_failures: linear paths the IK could not rebuild (checked as
         joint-space lines instead); check_s: wall time of the checks [s].
@@ -354,6 +362,7 @@ class AuditReport:
     colliding_samples: int = 0
     allowed_samples: int = 0
     allowed_near_cover: int = 0
+    allowed_approach: int = 0
     by_pair: dict[tuple[str, str], PairStats] = field(default_factory=dict)
     penetrations_m: list[float] = field(default_factory=list, repr=False)
     by_kind: dict[str, list[int]] = field(default_factory=dict)
@@ -389,6 +398,7 @@ class AuditReport:
             "colliding_samples": self.colliding_samples,
             "allowed_samples": self.allowed_samples,
             "allowed_near_cover": self.allowed_near_cover,
+            "allowed_approach": self.allowed_approach,
             "penetration_median_m": self.penetration_median_m,
             "penetration_worst_m": self.penetration_worst_m,
             "by_kind": {k: {"motions": v[0], "flagged": v[1]} for k, v in self.by_kind.items()},
@@ -417,7 +427,9 @@ class AuditReport:
             f"penetration median {1000 * self.penetration_median_m:.1f} mm, worst "
             f"{1000 * self.penetration_worst_m:.1f} mm; allowed (socket on its seated fastener "
             f"in force mode): {self.allowed_samples} samples, {self.allowed_near_cover} of them with the "
-            f"socket resting >= {1000 * SEATED_COVER_CLEARANCE_M:g} mm above the cover",
+            f"socket resting >= {1000 * SEATED_COVER_CLEARANCE_M:g} mm above the cover; "
+            f"{self.allowed_approach} approach samples within the margin of (not touching) the "
+            "fastener the descent then seats on",
             "by motion kind (flagged / executed): "
             + ", ".join(f"{k} {v[1]}/{v[0]}" for k, v in sorted(self.by_kind.items())),
         ]
@@ -476,8 +488,8 @@ def audit_trajectories(
     t0 = time.perf_counter()
     seated: str | None = None
     previous: MotionKind | None = None
-    for index, item in enumerate(motions):
-        motion = _as_motion(item)
+    executed = [_as_motion(item) for item in motions]
+    for index, motion in enumerate(executed):
         path = _path(motion, rebuild, report)
         samples = _resample(model, path, resolution_m)
         # the lift-off (the linear move that ends a force-mode hold) leaves the same seat
@@ -487,6 +499,17 @@ def audit_trajectories(
             seated = _seated_part(spec, motion.q[-1], part_pos) if allowed else None
         elif not force:
             seated = None
+        # the approach that ends where the next descent starts, onto the fastener it seats on
+        approached = None
+        following = executed[index + 1] if index + 1 < len(executed) else None
+        if (
+            allowed
+            and motion.kind == MotionKind.LINEAR
+            and not lift_off
+            and following is not None
+            and following.kind == MotionKind.FORCE_DESCENT
+        ):
+            approached = _seated_part(spec, following.q[-1], part_pos)
         previous = motion.kind
         kind = report.by_kind.setdefault(str(motion.kind), [0, 0])
         kind[0] += 1
@@ -504,8 +527,16 @@ def audit_trajectories(
                 for c in contacts
                 if not (force and seated is not None and _is_seat(c.geom1, c.geom2, seated))
                 and not (force and _resting_over_cover(c, seated))
+                and not (
+                    approached is not None
+                    and c.distance_m >= 0
+                    and _is_seat(c.geom1, c.geom2, approached)
+                )
             ]
             if not counted:
+                if approached is not None:
+                    report.allowed_approach += 1
+                    continue
                 report.allowed_samples += 1
                 report.allowed_near_cover += any(_resting_over_cover(c, seated) for c in contacts)
                 continue
@@ -558,6 +589,7 @@ def audit_figures(
         "audited_samples": report.samples,
         "allowed_samples": report.allowed_samples,
         "allowed_near_cover": report.allowed_near_cover,
+        "allowed_approach": report.allowed_approach,
         "collision_pairs": {
             f"{a}-{b}": st.samples for (a, b), st in sorted(report.by_pair.items())
         },

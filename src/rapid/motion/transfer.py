@@ -543,9 +543,11 @@ class CellMotion:
         v = self._search_validity
         return v if v.state_ok(qa) and v.state_ok(qb) else self.validity
 
-    def _leave(self, q: np.ndarray) -> np.ndarray:
+    def lift_off(self, q: np.ndarray) -> np.ndarray | None:
         """A free configuration straight above a resting one (the socket on a head), reached
-        along a segment the socket may skim the cover on; `PlanningError` without one."""
+        along a segment the socket may skim the cover on (`LEAVE_LIFTS_M`, the same branch), or
+        None: a configuration on a head that the arm can only leave by folding onto its own tool
+        is one to choose against (`Cell.solve`)."""
         for lift in LEAVE_LIFTS_M:
             up = self.lifted(q, lift)
             if (
@@ -554,7 +556,13 @@ class CellMotion:
                 and self.segment_ok(q, up, resting=True)
             ):
                 return up
-        raise PlanningError("transfer: no free lift off the seat")
+        return None
+
+    def _leave(self, q: np.ndarray) -> np.ndarray:
+        up = self.lift_off(q)
+        if up is None:
+            raise PlanningError("transfer: no free lift off the seat")
+        return up
 
     def plan(self, q0: np.ndarray, q1: np.ndarray) -> TransferPlan:
         """The transfer q0 -> q1 (see the module docstring). `PlanningError` when no route.

@@ -372,6 +372,7 @@ def _motion_row(res: Sequence[dict]) -> dict:
     if all("collisions" in r for r in res):
         out["collisions"] = sum(r["collisions"] for r in res)
         out["allowed_samples"] = sum(r["allowed_samples"] for r in res)
+        out["allowed_approach"] = sum(r.get("allowed_approach", 0) for r in res)
         out["audited_samples"] = sum(r["audited_samples"] for r in res)
         pairs: dict[str, int] = {}
         for r in res:

@@ -209,6 +209,8 @@ class Cell:
             resting = approach_to is None and neighbourhood_m <= 0
             if not motion.config_ok(q, resting=resting):
                 continue
+            if resting and not motion.config_ok(q) and motion.lift_off(q) is None:
+                continue  # on a head, and only to be left by folding the arm onto its tool
             if approach_to is not None and not motion.task_ok(q, approach_to):
                 continue
             if neighbourhood_m > 0 and not motion.neighbourhood_ok(q, neighbourhood_m):

@@ -60,3 +60,36 @@ def test_teach_jog_records_a_taught_pose_and_refuses_the_envelope(tmp_path, monk
         p = st.part("s02.screw01")
         assert p.part.source.value == "taught" and p.pose is not None
         assert st.events(kind="part.registered")[0].data["source"] == "taught"
+
+
+def test_a_planned_pose_on_a_head_is_one_the_arm_can_lift_off(tmp_path) -> None:
+    # pack seed 2, s02.screw17: among the IK's candidates on the head are configurations with
+    # the forearm a millimetre from the nut-runner, whose every lift folds it onto the tool
+    from rapid.twin.engagement import EngagementParams, taught_jog_target
+
+    with twin_session(tmp_path / "t.sqlite", seed=2, operator=ScriptedOperator()) as s:
+        s.cell.motion_mode = "planned"
+        motion, world = s.cell.motion(), s.cell.extras["world"]
+        params = s.cell.extras["load"].params or EngagementParams()
+        T = taught_jog_target(world, "s02.screw17", params, np.random.default_rng(2))
+        q_home = s.cell.arm.joint_positions()
+        candidates = s.cell.ik().solve(T, q_home).q
+        trapped = [
+            q
+            for q in candidates
+            if motion.config_ok(q, resting=True)
+            and not motion.config_ok(q)
+            and motion.lift_off(q) is None
+        ]
+        assert trapped  # the choice matters here
+        q = s.cell.solve(T)
+        assert not any(np.allclose(q, t) for t in trapped)
+        assert motion.lift_off(q) is not None
+        s.cell.move_to_joints(q)  # down onto the head, and away from it again
+        s.cell.move_to_joints(q_home)
+        assert np.allclose(s.cell.arm.joint_positions(), q_home, atol=1e-6)
+        assert teach_twin(s, ["s02.screw16", "s02.screw17", "s02.screw18"], seed=2) == [
+            "s02.screw16",
+            "s02.screw17",
+            "s02.screw18",
+        ]

@@ -110,6 +110,37 @@ def test_a_neighbouring_fastener_touched_in_force_mode_is_counted(spec):
     assert ("part/screw", "tool_socket") not in report.by_pair
 
 
+def _tip_at(spec, q_from, p):
+    from rapid.kinematics.gantry import GantryIK
+
+    T = fk_tcp(spec, q_from)
+    T[:3, 3] = p
+    return GantryIK(spec).solve(T, q_from).best
+
+
+def test_an_approach_ending_within_the_margin_of_the_fastener_it_then_seats_on_is_allowed(spec):
+    screw, q_above, q_down = _seat(spec)
+    z = fk_tcp(spec, q_above)[:3, 2]
+    head_top = fk_tcp(spec, q_down)[:3, 3] - 0.002 * z
+    q_start = _tip_at(spec, q_above, head_top - 0.04 * z)
+    q_near = _tip_at(spec, q_above, head_top - 0.003 * z)  # 3 mm above: inside a 5 mm margin
+    approach = ExecutedMotion(MotionKind.LINEAR, np.stack([q_start, q_near]), "move_linear")
+    descent = ExecutedMotion(MotionKind.FORCE_DESCENT, np.stack([q_near, q_down]), "test")
+    kw = dict(margin_m=0.005, cover=False, parts=[screw])
+    report = audit_trajectories(spec, [approach, descent], **kw)
+    assert report.allowed_approach >= 1 and report.flagged_samples == 0
+    # the same line followed by no descent onto that fastener (it goes back up) is counted
+    moved = ExecutedMotion(MotionKind.TRAJECTORY, np.stack([q_near, q_start]), "test")
+    report = audit_trajectories(spec, [approach, moved], **kw)
+    assert report.allowed_approach == 0 and report.flagged_indices == [0, 1]
+    # an approach that runs into the head (not a descent's contact) counts, allowance or not
+    into = ExecutedMotion(MotionKind.LINEAR, np.stack([q_start, q_down]), "move_linear")
+    report = audit_trajectories(spec, [into, descent], **kw)
+    assert report.colliding_samples >= 1 and 0 in report.flagged_indices
+    report = audit_trajectories(spec, [approach, descent], allowed=False, **kw)
+    assert report.allowed_approach == 0 and report.flagged_samples >= 1
+
+
 def test_bad_arguments_are_refused(spec):
     with pytest.raises(ValueError, match="resolution_m"):
         audit_trajectories(spec, [], resolution_m=0.0)
