@@ -15,7 +15,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from rapid.errors import RapidError
+from rapid.errors import PlanningError, RapidError
 from rapid.skills.teach import record_taught
 from rapid.twin.engagement import EngagementParams, taught_jog_target
 from rapid.twin.kinematic_error import jog_command
@@ -36,10 +36,23 @@ def teach_twin(session, part_ids: Iterable[str], *, seed: int = 0) -> list[str]:
         T_up = T.copy()
         T_up[:3, 3] += [0.0, 0.0, 0.0004]  # resting on the head
         try:
-            _, q = jog_command(world.arm_truth, session.cell.solve, T_up)
-            session.cell.move_to_joints(q)
+            _jog_onto(session, world, T_up)
         except RapidError:
             continue  # the operator could not jog there (out of reach): not taught
         record_taught(session, pid, operator="twin operator")
         taught.append(pid)
     return taught
+
+
+def _jog_onto(session, world, T_up: np.ndarray) -> None:
+    """Jog the socket onto the head. With planned motion there may be no route from where the
+    arm is (pack seed 2: from nut13's configuration, the shoulder wound past -pi, to any of nut14's),
+    so the operator does what one at a pendant does: back to home, and jog again from there."""
+    cell = session.cell
+    try:
+        _, q = jog_command(world.arm_truth, cell.solve, T_up)
+        cell.move_to_joints(q)
+    except PlanningError:
+        cell.move_to_joints(session.spec.q_home())
+        _, q = jog_command(world.arm_truth, cell.solve, T_up)
+        cell.move_to_joints(q)

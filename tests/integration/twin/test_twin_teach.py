@@ -39,9 +39,12 @@ def test_the_twins_operator_teaches_poses_on_the_heads_and_skips_absent_parts(tm
         assert {e.actor for e in events} == {"twin operator"}
 
 
-def test_teach_command_teaches_every_fastener_of_the_step(tmp_path, capsys) -> None:
+@pytest.mark.parametrize("motion", ["direct", "planned"])
+def test_teach_command_teaches_every_fastener_of_the_step(tmp_path, capsys, motion) -> None:
+    # planned, on seed 2: a head whose candidate configurations can only be left by folding onto
+    # the tool (screw17), and nuts 14-16 with no route from where the arm is (back to home)
     db = tmp_path / "t.sqlite"
-    assert main(["teach", "--db", str(db), "--step", "s02", "--seed", "2"]) == 0
+    assert main(["teach", "--db", str(db), "--step", "s02", "--seed", "2", "--motion", motion]) == 0
     out = capsys.readouterr().out
     n_taught, n_all = (int(w) for w in out.split()[1:4:2])
     assert n_all >= 3 and n_taught == n_all  # every s02 fastener is within reach
