@@ -52,9 +52,9 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
     p.add_argument(
         "--motion",
         choices=("direct", "planned"),
-        default="direct",
-        help="direct joint moves (default) or planned, collision-checked motion in gantry-only "
-        "and arm-only phases (docs/motion.md)",
+        default="planned",
+        help="planned, collision-checked motion in gantry-only and arm-only phases (default) or "
+        "direct, unchecked joint moves (twin only; docs/motion.md)",
     )
     p.add_argument(
         "--audit",

@@ -86,7 +86,7 @@ class JobOptions:
     max_parts: int | None = None
     progress: bool = True
     title: str = "run"
-    motion: str = "direct"
+    motion: str = "planned"
     audit: bool | None = None
     on_cell: Callable[[Any], None] | None = None
 

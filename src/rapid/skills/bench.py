@@ -69,7 +69,7 @@ class RemovalTrial:
     extension: str | None = None
     servo_gain: float | None = None
     max_attempts: int | None = None
-    motion: str = "direct"
+    motion: str = "planned"
     audit: bool = False
     split_gantry: bool = True
 

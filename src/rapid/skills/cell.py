@@ -6,14 +6,15 @@ Cartesian target becomes a configuration (envelope check, the closed-form 7-DoF 
 `rapid.kinematics.GantryIK`), `move_to_joints` the one place a joint motion is made; their
 durations are added to the clock. Two motion modes (`Cell.motion_mode`):
 
-- `"direct"` (the default): the closest IK family, synchronised rest-to-rest joint moves within
-  the spec's limits, unchecked against the collision model (the tranche before planned motion).
-- `"planned"`: the first IK candidate the collision model accepts (with the task's approach or
-  the servo's neighbourhood free where asked); transfers planned and checked
-  (`rapid.motion.transfer.CellMotion`) in gantry-only and arm-only phases, timed within the joint
-  limits and executed as trajectories; straight lines checked before they run. It is not yet the
-  default: the taught strategy loses fasteners it cannot reach collision-free (docs/motion.md,
-  "The cell's motions").
+- `"planned"` (the default, `DEFAULT_MOTION`): the first IK candidate the collision model
+  accepts (with the task's approach or the servo's neighbourhood free where asked, and a pose on a
+  head one the arm can lift off); transfers planned and checked
+  (`rapid.motion.transfer.CellMotion`) in gantry-only and arm-only phases (the real arm driver
+  cannot coordinate the two), timed within the joint limits and executed as trajectories;
+  straight lines checked before they run (docs/motion.md, "The cell's motions").
+- `"direct"`: the closest IK family, synchronised rest-to-rest joint moves within the spec's
+  limits, unchecked against the collision model (the tranche before planned motion; it moves the
+  gantry and the arm together, which the real cell's arm driver refuses: twin only).
 
 `motion_stats` keeps what planning and each kind of motion cost.
 """
@@ -33,9 +34,11 @@ from rapid.devices.interfaces import Arm, Camera, Gantry, JointTrajectory, NutRu
 from rapid.errors import PlanningError, UnreachableError, WorkspaceViolation
 from rapid.skills.clock import CellClock
 
-__all__ = ["Cell", "MOTION_MODES", "MotionStats", "joint_move"]
+__all__ = ["DEFAULT_MOTION", "MOTION_MODES", "Cell", "MotionStats", "joint_move"]
 
 MOTION_MODES = ("direct", "planned")
+DEFAULT_MOTION = "planned"
+"""The cell's motion mode unless told otherwise (every command's `--motion` default)."""
 
 
 def joint_move(
@@ -73,7 +76,7 @@ class Cell:
     flat box at the pack's height)."""
     cover_in_place: bool = True
     """Whether the top cover is on the pack now (the removal skills set it from the store)."""
-    motion_mode: str = "direct"
+    motion_mode: str = DEFAULT_MOTION
     """How the cell moves: "direct" or "planned" (module docstring; `MOTION_MODES`)."""
     split_gantry: bool = True
     """Transfers in gantry-only and arm-only phases (the real cell's drivers cannot move both at

@@ -18,9 +18,9 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--step", default="s02")
     p.add_argument("--max-parts", type=int, default=None, help="only the first N fasteners")
     p.add_argument("--json", default=None, help="write the rows to this file")
-    p.add_argument("--motion", choices=("direct", "planned"), default="direct",
-                   help="the cell's motion: direct joint moves (default) or planned and "
-                   "collision-checked (docs/motion.md)")  # fmt: skip
+    p.add_argument("--motion", choices=("direct", "planned"), default="planned",
+                   help="the cell's motion: planned and collision-checked (default) or direct, "
+                   "unchecked joint moves (docs/motion.md)")  # fmt: skip
     p.add_argument("--coordinated", action="store_true",
                    help="planned motion moves the gantry and the arm together (the twin can, the "
                    "real cell cannot): what the gantry-only / arm-only split costs")  # fmt: skip

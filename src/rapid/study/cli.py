@@ -36,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="out/study", help="table and plots (default out/study)")
     p.add_argument("--json", default=None, help="also write the rows to this file")
     p.add_argument("--no-plots", action="store_true", help="table only")
+    p.add_argument("--motion", choices=("direct", "planned"), default="planned",
+                   help="the cell's motion in every trial (default planned; docs/motion.md)")  # fmt: skip
     add_campaign_options(p)
     p.set_defaults(handler=_study)
 
@@ -60,7 +62,7 @@ def _study(args) -> int:
 
     sweeps = parse_sweep(args.sweep)
     strategies = tuple(s.strip() for s in args.strategies.split(",") if s.strip())
-    study = Study(strategies, sweeps, args.packs, args.seed, args.step, args.max_parts)
+    study = Study(strategies, sweeps, args.packs, args.seed, args.step, args.max_parts, args.motion)
     trials = study_trials(study)  # validates every point before anything runs
     out = Path(args.out)
     opts = campaign_options(args, "study", trials)

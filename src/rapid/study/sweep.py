@@ -49,7 +49,8 @@ SWEEPABLE: dict[str, tuple[type, str]] = {
 
 @dataclass(frozen=True)
 class Study:
-    """strategies x the grid of `sweeps` (name -> values, in order) x packs `seed .. seed+packs-1`."""
+    """strategies x the grid of `sweeps` (name -> values, in order) x packs `seed .. seed+packs-1`;
+    motion: the cell's motion mode of every trial (`rapid.skills.cell.MOTION_MODES`)."""
 
     strategies: tuple[str, ...]
     sweeps: dict[str, tuple]
@@ -57,6 +58,7 @@ class Study:
     seed: int = 0
     step: str = "s02"
     max_parts: int | None = None
+    motion: str = "planned"
 
     def points(self) -> list[dict]:
         names = list(self.sweeps)
@@ -109,7 +111,14 @@ def study_trials(study: Study) -> list[Trial]:
     for strategy in study.strategies:
         for point in study.points():
             for k in range(study.packs):
-                cfg = RemovalTrial(strategy, study.seed + k, study.step, study.max_parts, **point)
+                cfg = RemovalTrial(
+                    strategy,
+                    study.seed + k,
+                    study.step,
+                    study.max_parts,
+                    motion=study.motion,
+                    **point,
+                )
                 out.append(Trial(_key(strategy, point, study.seed + k), removal_trial, cfg))
     return out
 

@@ -17,9 +17,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--db", default="out/rapid.sqlite", help="store (default: out/rapid.sqlite)")
     p.add_argument("--step", default="s02", help="step whose fasteners to teach (default s02)")
     p.add_argument("--seed", type=int, default=0, help="twin pack seed (default 0)")
-    p.add_argument("--motion", choices=("direct", "planned"), default="direct",
-                   help="the arm's moves between fasteners: direct joint moves (default) or "
-                        "planned and collision-checked (docs/motion.md)")  # fmt: skip
+    p.add_argument("--motion", choices=("direct", "planned"), default="planned",
+                   help="the arm's moves between fasteners: planned and collision-checked "
+                        "(default) or direct, unchecked joint moves (docs/motion.md)")  # fmt: skip
     p.add_argument("--jog", action="store_true",
                    help="jog by hand: 'x|y|z <metres>' moves the TCP, 'record <part>' stores it, "
                         "'quit' ends (default: the twin's operator teaches every fastener)")  # fmt: skip
