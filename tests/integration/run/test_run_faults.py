@@ -22,7 +22,8 @@ from rapid.run.fault_bench import (
     trial_ok,
 )
 
-PARTS = 1
+PARTS = 3  # first, middle and last of step s01: the gantry travels between them (planned motion
+# keeps the gantry still within one part; with 1 or 2 there is no gantry motion to fault)
 SEED = int(os.environ.get("RAPID_FAULT_SEED", "0"))
 
 

@@ -43,6 +43,7 @@ def test_dry_run_plans_the_job_and_moves_nothing() -> None:
     spec = CellSpec.default()
     plan = ioniq5(spec)
     cell = build_twin_cell(spec, plan, seed=0)
+    cell.motion_mode = "direct"  # every transfer a joint move: nothing refused but the envelope
     try:
         q0 = cell.arm.joint_positions().copy()
         world = cell.extras["world"]
@@ -69,7 +70,7 @@ def test_a_planned_dry_run_accounts_for_every_fastener() -> None:
     spec = CellSpec.default()
     plan = ioniq5(spec)
     cell = build_twin_cell(spec, plan, seed=0)
-    cell.motion_mode = "planned"
+    assert cell.motion_mode == "planned"  # the default
     try:
         q0 = cell.arm.joint_positions().copy()
         job = plan_job(spec, plan, cell, steps=["s01", "s02"], strategy="servo_retry")
@@ -106,9 +107,12 @@ def test_dry_run_against_a_sim_cell_toml_leaves_the_store_as_it_was(tmp_path: Pa
     db = out / "rapid.sqlite"
     before = _digest(db)
     capsys.readouterr()
-    assert main(["run", *args, "--dry-run", "--resume"]) == 0
+    code = main(["run", *args, "--dry-run", "--resume"])
     text = capsys.readouterr().out
     assert "nothing moves, nothing is written" in text and "gantry" in text
+    # the large screws no free approach reaches are refused (the job hands them to the
+    # operator), and the exit code says so
+    assert code == (1 if " refused" in text else 0)
     assert _digest(db) == before
     with Store.open(db, readonly=True) as store:
         assert len(store.runs()) == 1
