@@ -37,13 +37,13 @@ LEARN_MIN = 3
 @dataclass(frozen=True)
 class ApproachParams:
     """hover_m: transfer height above the head; above_m: the paper's 1 cm (where force mode
-    starts); approach / retract speeds [m/s] (the straight lines along the fastener's axis; a
-    UR `moveL`'s default is 0.25 m/s); descent_speed_m_s: the force-mode descent's, which the
-    wait for contact allows for."""
+    starts); approach / retract speeds [m/s] (the straight lines along the fastener's axis, at a
+    UR `moveL`'s default 0.25 m/s: the last centimetre is the force mode's); descent_speed_m_s:
+    the force-mode descent's, which the wait for contact allows for."""
 
     hover_m: float = 0.05
     above_m: float = 0.01
-    approach_speed_m_s: float = 0.10
+    approach_speed_m_s: float = 0.25
     retract_speed_m_s: float = 0.25
     descent_speed_m_s: float = 0.10
 
