@@ -122,7 +122,8 @@ def _motion_lines(motion: dict[str, Any] | None) -> list[str]:
             f"- collisions: {motion['collisions']} of {motion['audited_samples']} executed "
             f"samples ({motion['audited_motions']} motions, 5 mm apart, margin 5 mm); allowed: "
             f"{motion['allowed_samples']} samples of the socket on its seated fastener in force "
-            "mode"
+            f"mode, {motion.get('allowed_approach', 0)} of an approach within the margin of the "
+            "fastener its descent then seats on"
         )
     return lines
 
