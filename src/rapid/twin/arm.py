@@ -206,7 +206,9 @@ class TwinArm(Arm):
     ) -> JointTrajectory:
         """The joint trajectory of a straight TCP line from here to `T_world_tcp` at
         `speed_m_s` (gantry fixed; orientation interpolated by slerp), slowed down where a joint
-        would exceed its speed limit. Raises `UnreachableError` when a waypoint has no solution."""
+        would exceed its speed limit. Raises `UnreachableError` when a waypoint has no solution
+        on the arm's branch: a real arm moves continuously, so the IK's nearest candidate that
+        is another branch (the current one left the IK's valid set) is a refusal, never a jump."""
         from scipy.spatial.transform import Rotation, Slerp
 
         q_now = self.world.q
@@ -230,7 +232,14 @@ class TwinArm(Arm):
                 raise UnreachableError(
                     f"straight line blocked at {100 * s[i]:.0f}% (TCP {T[:3, 3].round(4).tolist()})"
                 )
-            qs[i] = result.best
+            steps = np.max(np.abs(result.q[:, 1:] - qs[i - 1, 1:]), axis=1)
+            k = int(np.argmin(steps))
+            if steps[k] > _SETTLE_MAX_STEP_RAD:
+                raise UnreachableError(
+                    f"straight line leaves the arm's branch at {100 * s[i]:.0f}% (TCP "
+                    f"{T[:3, 3].round(4).tolist()}: the nearest solution is {steps[k]:.2f} rad away)"
+                )
+            qs[i] = result.q[k]
         dt_joint = np.max(np.abs(np.diff(qs, axis=0)) / self.spec.qd_max, axis=1)
         dt_line = (dist / (n - 1)) / speed_m_s if dist > 0 else 0.0
         dt = np.maximum(np.maximum(dt_joint * 1.01, dt_line), 1e-4)

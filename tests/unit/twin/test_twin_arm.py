@@ -11,7 +11,12 @@ import pytest
 
 from rapid.cell.spec import CellSpec, Endpoint
 from rapid.devices.interfaces import JointTrajectory
-from rapid.errors import DeviceError, DeviceNotConnectedError, WorkspaceViolation
+from rapid.errors import (
+    DeviceError,
+    DeviceNotConnectedError,
+    UnreachableError,
+    WorkspaceViolation,
+)
 from rapid.geometry import rot_x
 from rapid.kinematics.fk import fk_tcp
 from rapid.kinematics.gantry import GantryIK
@@ -175,6 +180,25 @@ def test_move_linear_follows_a_straight_line(spec):
         far[2, 3] = 0.5  # below the envelope
         with pytest.raises(WorkspaceViolation):
             arm.move_linear(far, 0.05)
+
+
+def test_a_straight_line_that_would_jump_branch_is_refused_and_nothing_moves(spec):
+    # wrist 3 a few hundredths short of its +2 pi limit: a line that turns it on past the limit
+    # has, beyond there, only the solution a full turn back, which a real arm cannot jump to
+    world = _world(spec)
+    q0 = spec.q_home()
+    q0[6] = 2 * math.pi - 0.05
+    world.set_q(q0)
+    past = q0.copy()
+    past[6] += 0.3
+    with TwinArm(spec, world) as arm:
+        with pytest.raises(UnreachableError, match="leaves the arm's branch"):
+            arm.move_linear(fk_tcp(spec, past), 0.05)
+        np.testing.assert_array_equal(world.q, q0)
+        back = q0.copy()
+        back[6] -= 0.3  # the same turn the other way stays on the branch
+        arm.move_linear(fk_tcp(spec, back), 0.05)
+        np.testing.assert_allclose(world.q[1:], back[1:], atol=1e-6)
 
 
 def test_force_mode_seats_the_socket_and_rides_the_fastener_out(spec):
