@@ -116,3 +116,25 @@ def test_a_saved_reference_that_does_not_parse_is_ignored(twin_session):
     s.store.append_event(SERVO_REFERENCE_EVENT, good, plan_id=s.plan_id)
     ref = RemovalSkills(s).servo_reference
     assert ref is not None and ref.part_id == A and ref.s_star[0] == pytest.approx(0.01)
+
+
+def test_a_servo_that_locks_onto_a_neighbours_head_does_not_work_on_it(twin_session):
+    # A's estimate 8 mm from B's head (157 mm from its own): the servo converges onto B's. The
+    # attempt must not seat, unscrew or credit B under A's name (without the check the socket
+    # seated on B and loosened it)
+    s = twin_session(camera=True, seed=SEED)
+    gt = s.cell.extras["world"].ground_truth().parts
+    pa, pb = gt[A].p_world, gt[B].p_world
+    T_wb_inv = np.linalg.inv(s.spec.T_world_battery())
+    T_b = gt[B].T_world_part
+    T_a = T_b.copy()
+    T_a[:3, 3] = pb + 0.008 * (pa - pb) / np.linalg.norm(pa - pb)
+    s.store.register_part(B, Pose.from_matrix(T_wb_inv @ T_b), source="vision")
+    s.store.register_part(A, Pose.from_matrix(T_wb_inv @ T_a), source="vision")
+    (out,) = s.remove_parts([A], Strategy.SERVO)
+    gt = s.cell.extras["world"].ground_truth().parts
+    assert not out.removed
+    assert "nearer it than this fastener's estimate" in out.attempts[0].detail
+    assert B in out.attempts[0].detail
+    assert gt[B].state == PartState.FASTENED  # B untouched
+    assert gt[A].state == PartState.FASTENED

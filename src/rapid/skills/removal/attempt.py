@@ -47,7 +47,17 @@ def run_attempt(
             target,
             skills.checkpoint,
         )
-        if not res.converged:
+        why = res.why
+        converged = res.converged
+        if converged:
+            other = skills.other_head_nearer(target.part_id, res.p_head, p0)
+            if other is not None:  # locked onto a neighbour: its removal is not this one's
+                converged = False
+                why = (
+                    f"converged {1000 * other[1]:.0f} mm from {other[0]}, nearer it than this "
+                    "fastener's estimate"
+                )
+        if not converged:
             if target.source == PartSource.TEMPLATE.value and not target.servoed:
                 # never seen, by the scan nor now: do not attempt a fastener that may not be
                 # there (an attempt at nothing); the operator is asked to check
@@ -55,17 +65,17 @@ def run_attempt(
                     str(step),
                     Signature.NOT_FOUND,
                     sim_time_s=clock.now() - t0,
-                    detail=f"not seen by the scan nor the servo ({res.why})",
+                    detail=f"not seen by the scan nor the servo ({why})",
                     reason=AttemptReason.NOT_SEEN,
                 ), None
             if step.kind == StepKind.SERVO and not target.servoed:
-                detail = f"servo: {res.why}; approach from the scan's estimate"
+                detail = f"servo: {why}; approach from the scan's estimate"
             else:
                 return AttemptRecord(
                     str(step),
                     Signature.NOT_FOUND,
                     sim_time_s=clock.now() - t0,
-                    detail=f"servo: {res.why}",
+                    detail=f"servo: {why}",
                     reason=AttemptReason.SERVO_LOST,
                 ), None
         else:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from rapid.errors import DeviceError, RapidError
+from rapid.plan.models import FASTENER_KINDS
 from rapid.skills.detect import MetalHeadDetector
 from rapid.skills.removal.eye import Eye
 from rapid.skills.removal.learning import OffsetLearner
@@ -170,6 +171,24 @@ class RemovalSkills:
         if sp.pose is None:
             return None
         return (self.T_world_battery @ sp.pose.matrix())[:3, 3]
+
+    def other_head_nearer(
+        self, part_id: str, p_found: np.ndarray, p_own: np.ndarray
+    ) -> tuple[str, float] | None:
+        """Another fastener of the plan whose estimate lies nearer `p_found` (a servo's
+        converged head) than `p_own` (the target's estimate) does, across the cover (x, y), with
+        that distance [m]; None when the target's own is the nearest. A servo that ends there
+        locked onto the neighbour's head, not its own."""
+        d_own = float(np.hypot(*(np.asarray(p_found) - p_own)[:2]))
+        best: tuple[str, float] | None = None
+        for sp in self.store.parts(self.session.plan_id, registered=True):
+            if sp.part.id == part_id or sp.part.kind not in FASTENER_KINDS:
+                continue
+            p = (self.T_world_battery @ sp.pose.matrix())[:3, 3]
+            d = float(np.hypot(*(np.asarray(p_found) - p)[:2]))
+            if d < d_own and (best is None or d < best[1]):
+                best = (sp.part.id, d)
+        return best
 
     # ---- one ----------------------------------------------------------------------------------
     def remove_one(self, part_id: str, strategy: Strategy | str) -> RemovalOutcome:
