@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from rapid.errors import ConfigError
+from rapid.motion.modes import DEFAULT_MOTION, MOTION_MODES
 
 __all__ = ["register", "register_bench"]
 
@@ -51,8 +52,8 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
     )
     p.add_argument(
         "--motion",
-        choices=("direct", "planned"),
-        default="planned",
+        choices=MOTION_MODES,
+        default=DEFAULT_MOTION,
         help="planned, collision-checked motion in gantry-only and arm-only phases (default) or "
         "direct, unchecked joint moves (twin only; docs/motion.md)",
     )
@@ -203,7 +204,7 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     )
     a.add_argument(
         "--motion",
-        choices=("direct", "planned"),
+        choices=MOTION_MODES,
         default="direct",
         help="the cell's motion (default direct, the unchecked joint moves the audit first "
         "measured; planned: every motion planned and checked)",

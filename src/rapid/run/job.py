@@ -31,6 +31,7 @@ import numpy as np
 
 from rapid.cell.spec import CellSpec
 from rapid.errors import ConfigError, PlanError
+from rapid.motion.modes import DEFAULT_MOTION
 from rapid.plan.models import Plan
 from rapid.plan.pack_cell import cell_for_plan
 
@@ -86,7 +87,7 @@ class JobOptions:
     max_parts: int | None = None
     progress: bool = True
     title: str = "run"
-    motion: str = "planned"
+    motion: str = DEFAULT_MOTION
     audit: bool | None = None
     on_cell: Callable[[Any], None] | None = None
 

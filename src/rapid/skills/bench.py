@@ -25,6 +25,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from rapid.motion.modes import DEFAULT_MOTION, MOTION_MODES
+
 __all__ = [
     "run_bench",
     "BENCH_STRATEGIES",
@@ -69,13 +71,12 @@ class RemovalTrial:
     extension: str | None = None
     servo_gain: float | None = None
     max_attempts: int | None = None
-    motion: str = "planned"
+    motion: str = DEFAULT_MOTION
     audit: bool = False
     split_gantry: bool = True
 
     def __post_init__(self) -> None:
         from rapid.errors import ValidationError
-        from rapid.skills.cell import MOTION_MODES
 
         if self.strategy not in BENCH_STRATEGIES:
             raise ValidationError(

@@ -32,13 +32,10 @@ import numpy as np
 from rapid.cell.spec import CellSpec
 from rapid.devices.interfaces import Arm, Camera, Gantry, JointTrajectory, NutRunner
 from rapid.errors import PlanningError, UnreachableError, WorkspaceViolation
+from rapid.motion.modes import DEFAULT_MOTION, MOTION_MODES
 from rapid.skills.clock import CellClock
 
 __all__ = ["DEFAULT_MOTION", "MOTION_MODES", "Cell", "MotionStats", "joint_move"]
-
-MOTION_MODES = ("direct", "planned")
-DEFAULT_MOTION = "planned"
-"""The cell's motion mode unless told otherwise (every command's `--motion` default)."""
 
 
 def joint_move(

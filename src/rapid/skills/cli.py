@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 
+from rapid.motion.modes import DEFAULT_MOTION, MOTION_MODES
+
 __all__ = ["register_bench"]
 
 
@@ -18,7 +20,7 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--step", default="s02")
     p.add_argument("--max-parts", type=int, default=None, help="only the first N fasteners")
     p.add_argument("--json", default=None, help="write the rows to this file")
-    p.add_argument("--motion", choices=("direct", "planned"), default="planned",
+    p.add_argument("--motion", choices=MOTION_MODES, default=DEFAULT_MOTION,
                    help="the cell's motion: planned and collision-checked (default) or direct, "
                    "unchecked joint moves (docs/motion.md)")  # fmt: skip
     p.add_argument("--coordinated", action="store_true",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from rapid.motion.modes import DEFAULT_MOTION, MOTION_MODES
+
 __all__ = ["register"]
 
 
@@ -36,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="out/study", help="table and plots (default out/study)")
     p.add_argument("--json", default=None, help="also write the rows to this file")
     p.add_argument("--no-plots", action="store_true", help="table only")
-    p.add_argument("--motion", choices=("direct", "planned"), default="planned",
+    p.add_argument("--motion", choices=MOTION_MODES, default=DEFAULT_MOTION,
                    help="the cell's motion in every trial (default planned; docs/motion.md)")  # fmt: skip
     add_campaign_options(p)
     p.set_defaults(handler=_study)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from rapid.campaign.runner import Trial
 from rapid.errors import ValidationError
+from rapid.motion.modes import DEFAULT_MOTION
 
 __all__ = [
     "SWEEPABLE",
@@ -50,7 +51,7 @@ SWEEPABLE: dict[str, tuple[type, str]] = {
 @dataclass(frozen=True)
 class Study:
     """strategies x the grid of `sweeps` (name -> values, in order) x packs `seed .. seed+packs-1`;
-    motion: the cell's motion mode of every trial (`rapid.skills.cell.MOTION_MODES`)."""
+    motion: the cell's motion mode of every trial (`rapid.motion.modes.MOTION_MODES`)."""
 
     strategies: tuple[str, ...]
     sweeps: dict[str, tuple]
@@ -58,7 +59,7 @@ class Study:
     seed: int = 0
     step: str = "s02"
     max_parts: int | None = None
-    motion: str = "planned"
+    motion: str = DEFAULT_MOTION
 
     def points(self) -> list[dict]:
         names = list(self.sweeps)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from rapid.motion.modes import DEFAULT_MOTION, MOTION_MODES
+
 __all__ = ["register"]
 
 
@@ -17,7 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--db", default="out/rapid.sqlite", help="store (default: out/rapid.sqlite)")
     p.add_argument("--step", default="s02", help="step whose fasteners to teach (default s02)")
     p.add_argument("--seed", type=int, default=0, help="twin pack seed (default 0)")
-    p.add_argument("--motion", choices=("direct", "planned"), default="planned",
+    p.add_argument("--motion", choices=MOTION_MODES, default=DEFAULT_MOTION,
                    help="the arm's moves between fasteners: planned and collision-checked "
                         "(default) or direct, unchecked joint moves (docs/motion.md)")  # fmt: skip
     p.add_argument("--jog", action="store_true",
