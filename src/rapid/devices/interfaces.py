@@ -43,7 +43,13 @@ __all__ = [
     "JointTrajectory",
     "Camera",
     "RGBDFrame",
+    "FORCE_MODE_SPEED_M_S",
 ]
+
+FORCE_MODE_SPEED_M_S = 0.05
+"""Force mode's speed cap along the push (its compliant axis) [m/s]: with nothing in the way the
+10 N push drives the TCP at this speed until the socket meets something. The UR driver commands it
+(`ur16e.FORCE_MODE_LIMITS`) and the twin's arm descends at it, so both take the same time."""
 
 
 # ---------------------------------------------------------------------------------------------

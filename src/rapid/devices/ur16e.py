@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from rapid.cell.spec import CellSpec
-from rapid.devices.interfaces import Arm, Gantry, JointTrajectory
+from rapid.devices.interfaces import FORCE_MODE_SPEED_M_S, Arm, Gantry, JointTrajectory
 from rapid.errors import DeviceError, DeviceFault
 from rapid.geometry import invert
 
@@ -35,7 +35,7 @@ __all__ = ["UR16eArm", "pose_to_T", "T_to_pose", "FORCE_MODE_LIMITS", "RtdeFacto
 RtdeFactory = Callable[[str, float], tuple[Any, Any]]
 """`(host, frequency_hz) -> (RTDEControlInterface, RTDEReceiveInterface)`."""
 
-FORCE_MODE_LIMITS = (0.005, 0.005, 0.05, 0.05, 0.05, 0.05)
+FORCE_MODE_LIMITS = (0.005, 0.005, FORCE_MODE_SPEED_M_S, 0.05, 0.05, 0.05)
 """forceMode limits: along the compliant z axis the TCP speed cap [m/s]; on the stiff axes the
 largest deviation allowed from the programmed pose [m, rad] (small: the socket's play and the
 extension's compliance do the searching)."""

@@ -36,7 +36,7 @@ import numpy as np
 
 from rapid.cell.spec import CellSpec
 from rapid.devices import limits
-from rapid.devices.interfaces import Arm, Gantry, JointTrajectory
+from rapid.devices.interfaces import FORCE_MODE_SPEED_M_S, Arm, Gantry, JointTrajectory
 from rapid.errors import DeviceError, UnreachableError, WorkspaceViolation
 from rapid.kinematics.fk import fk_tcp
 from rapid.motion.trapezoid import trapezoid_trajectory
@@ -294,7 +294,7 @@ class TwinArm(Arm):
             if travel > 1e-5:
                 target = T.copy()
                 target[:3, 3] += travel * T[:3, 2]
-                traj = self.linear_path(target, 0.01)
+                traj = self.linear_path(target, FORCE_MODE_SPEED_M_S)
                 limits.check_trajectory(self.spec, traj.t_s, traj.q)
                 self._run(traj)
             self._force_n = force_n

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from rapid.cell.spec import CellSpec, Endpoint
-from rapid.devices.interfaces import JointTrajectory
+from rapid.devices.interfaces import FORCE_MODE_SPEED_M_S, JointTrajectory
+from rapid.devices.ur16e import FORCE_MODE_LIMITS
 from rapid.errors import (
     DeviceError,
     DeviceNotConnectedError,
@@ -211,9 +212,14 @@ def test_force_mode_seats_the_socket_and_rides_the_fastener_out(spec):
         arm.move_to_joints(q)
         assert world.fastener_at(arm.T_world_tcp()) is None  # not seated yet
         assert arm.force_n == 0.0
+        t0 = arm.motion_time_s
         arm.start_force_mode(10.0)
         assert arm.in_force_mode and arm.force_n == 10.0
         assert world.fastener_at(arm.T_world_tcp()) == "n1"  # seated on it
+        # the descent runs at the speed cap the UR driver gives force mode (parity): 1 cm
+        assert FORCE_MODE_LIMITS[2] == FORCE_MODE_SPEED_M_S
+        descent_s = arm.motion_time_s - t0
+        assert descent_s == pytest.approx(0.01 / FORCE_MODE_SPEED_M_S, rel=0.1), descent_s
         with pytest.raises(DeviceError, match="force mode"):
             arm.move_to_joints(q)
         pitch = nut.thread.pitch_m

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rapid.devices.interfaces import FORCE_MODE_SPEED_M_S
+
 __all__ = [
     "ApproachParams",
     "ServoParams",
@@ -39,13 +41,14 @@ class ApproachParams:
     """hover_m: transfer height above the head; above_m: the paper's 1 cm (where force mode
     starts); approach / retract speeds [m/s] (the straight lines along the fastener's axis, at a
     UR `moveL`'s default 0.25 m/s: the last centimetre is the force mode's); descent_speed_m_s:
-    the force-mode descent's, which the wait for contact allows for."""
+    the force-mode descent's (the arm's force-mode speed cap), which the wait for contact
+    allows for."""
 
     hover_m: float = 0.05
     above_m: float = 0.01
     approach_speed_m_s: float = 0.25
     retract_speed_m_s: float = 0.25
-    descent_speed_m_s: float = 0.10
+    descent_speed_m_s: float = FORCE_MODE_SPEED_M_S
 
 
 @dataclass(frozen=True)
