@@ -159,22 +159,29 @@ class Cell:
         closest: bool = True,
         approach_to: np.ndarray | None = None,
         neighbourhood_m: float = 0.0,
+        then: np.ndarray | None = None,
     ) -> np.ndarray:
         """The joint solution for a TCP target in `world` that the collision model accepts:
         with `closest` the quickest to reach from `q_from` (the arm's current configuration by
         default), else the IK's own ranking (clearance, triangle area, joint distance); with
         `approach_to` (a contact pose) the straight approach and descent to it must be free as
-        well, with `neighbourhood_m` the TCP moved that far sideways (a servo's steps).
-        `WorkspaceViolation` outside the envelope, `UnreachableError` without such a solution."""
+        well, with `neighbourhood_m` the TCP moved that far sideways (a servo's steps); with
+        `then` (the TCP pose the arm goes to next, a view's hover) the quickest to reach and
+        to move on from and back (planned motion: a hover the arm reaches without the
+        gantry saves the gantry-only phase). `WorkspaceViolation` outside the envelope,
+        `UnreachableError` without such a solution."""
+        args = (T_world_tcp, q_from, closest, approach_to, neighbourhood_m, then)
         if self.motion_mode != "planned":
-            return self._solve(T_world_tcp, q_from, closest, approach_to, neighbourhood_m)
+            return self._solve(*args)
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
-            return self._solve(T_world_tcp, q_from, closest, approach_to, neighbourhood_m)
+            return self._solve(*args)
         finally:
             self.motion_stats.add_plan(time.perf_counter() - t0, time.thread_time() - c0)
 
-    def _solve(self, T_world_tcp, q_from, closest, approach_to, neighbourhood_m) -> np.ndarray:
+    def _solve(
+        self, T_world_tcp, q_from, closest, approach_to, neighbourhood_m, then
+    ) -> np.ndarray:
         why = self.spec.workspace.violation(np.asarray(T_world_tcp)[:3, 3])
         if why is not None:
             raise WorkspaceViolation(why)
@@ -202,7 +209,10 @@ class Cell:
         # kinematic error of the family its views and tasks share, and that preference changes
         # the family from one fastener to the next (2.0 mm at contact instead of < 1.2 mm,
         # tests/integration/skills/test_skills_servo_reference.py)
-        for i in motion.order(res, q0, "time" if closest else "ik"):
+        order = motion.order(res, q0, "time" if closest else "ik")
+        if then is not None and closest:
+            order = self._order_with_next(res, q0, order, then)
+        for i in order:
             q = res.q[i]
             # a bare pose (a jog, a taught pose on a head) may rest on a head; a task's hover
             # and a view must be free of the heads' zone
@@ -221,6 +231,25 @@ class Cell:
             f"{np.round(T_world_tcp[:3, 3], 4).tolist()} ({len(res)} IK candidates)"
         )
 
+    THEN_CANDIDATES = 8
+    """How many of the quickest candidates `solve(then=...)` weighs by the move on from them."""
+
+    def _order_with_next(self, res, q0: np.ndarray, order, T_next: np.ndarray) -> list[int]:
+        """`order`'s first `THEN_CANDIDATES` re-ranked by the time to reach each plus twice the
+        quickest move on to `T_next` from it (the IK's solutions there, unchecked: the next
+        solve checks its own; twice: from a view's hover the arm comes back, to the view for
+        the post-check or to the next one nearby); the rest after them as they were."""
+        motion = self.motion()
+        head, rest = list(order[: self.THEN_CANDIDATES]), list(order[self.THEN_CANDIDATES :])
+        reach = motion.transfer_estimate_s(q0, res.q[head])
+        total = []
+        for k, i in enumerate(head):
+            nxt = self.ik().solve(T_next, res.q[i])
+            on = motion.transfer_estimate_s(res.q[i], nxt.q).min() if len(nxt) else math.inf
+            total.append(reach[k] + 2.0 * on)
+        ranked = [head[k] for k in np.argsort(total, kind="stable")]
+        return ranked + rest
+
     def move_to_pose(self, T_world_tcp: np.ndarray, *, speed_scale: float = 1.0) -> float:
         """Planned move to the TCP target; returns its duration [s] (added to the clock)."""
         q = self.solve(T_world_tcp)
@@ -236,6 +265,8 @@ class Cell:
         if not (math.isfinite(speed_scale) and 0 < speed_scale <= 1):
             raise WorkspaceViolation(f"speed_scale must be in (0, 1], got {speed_scale}")
         q = np.asarray(q, dtype=float)
+        if np.array_equal(q, self.arm.joint_positions()):
+            return 0.0  # already there (a view reached ahead of time)
         if self.motion_mode != "planned":
             return self._direct_move(q, speed_scale, label)
         c0 = time.thread_time()

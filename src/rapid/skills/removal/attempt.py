@@ -4,7 +4,8 @@ The pose: the target's estimate, servoed first for a servo step (`servo.visual_s
 the learnt offset (`servo_retry`), by the step's spiral offset; the orientation is the servo view's
 (or the taught one), else the paper's rule (`poses.task_pose`). Then a joint move to the hover pose
 5 cm above, and the force-mode unscrew routine (`rapid.skills.unscrew.unscrew`) from 1 cm above;
-when it says removed, the post-check must agree before there is evidence. Frames: `world`.
+when it says removed, the post-check must agree before there is evidence (looking first from the
+next fastener's view, where the arm goes next anyway). Frames: `world`.
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ def run_attempt(
         else:
             target.p_world = res.p_head
             target.servoed = True
+            _keep_wide_reference(skills, target)  # the camera over the head in place
     p = target.p_world.copy()
     learning = skills.adaptive and target.servoed
     learned = skills.learner.offset(target.R_view) if learning else None
@@ -96,6 +98,7 @@ def run_attempt(
         T_task = task_pose(skills.spec, p)
     if target.reference is None:
         pre_check(skills.eye, target)
+        _keep_wide_reference(skills, target)
     rec, evidence = _unscrew_at(skills, target, T_task, step)
     if learning and evidence is not None and target.R_view is not None:
         skills.learner.record(target.R_view, p, target.p_world)
@@ -109,6 +112,16 @@ def run_attempt(
         (detail + " " + rec.detail).strip(),
         moved,
     ), evidence
+
+
+def _keep_wide_reference(skills: RemovalSkills, target: Target) -> None:
+    """With a next fastener to look from, the head in place in the full camera, once, from the
+    view the camera has of it now (`verify.seen_gone_from`)."""
+    ref = target.reference
+    if ref is None or ref.p_top_world is None or target.wide is not None:
+        return
+    if skills.looks_ahead:
+        target.wide = skills.eye.wide_reference(ref.p_top_world)
 
 
 def _unscrew_at(
@@ -151,7 +164,7 @@ def _unscrew_at(
     rec = AttemptRecord(str(step), sig, result.peak_a, result.duration_s, detail=detail)
     if sig != Signature.REMOVED:
         return rec, None
-    check = post_check(skills.eye, target, loaded_s=result.loaded_s)
+    check = post_check(skills.eye, target, loaded_s=result.loaded_s, q_ahead=skills.view_ahead())
     if not check.gone:
         target.removal_profile = result.profile
         target.contact_ref = target.contacts[-1]

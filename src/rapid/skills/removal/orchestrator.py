@@ -2,7 +2,9 @@
 
 `remove_many` orders the parts (TSP from the TCP), removes each (`one_part.remove_one`), reports
 progress to a callback (`progress.RemovalProgress`) before each part (then the run may pause or
-stop) and after its outcome, and for `servo_retry` makes a second pass with the learnt offset. The
+stop) and after its outcome, and for `servo_retry` makes a second pass with the learnt offset; it
+tells the attempts which part comes next (`view_ahead`: the post-check looks from that part's
+first view, one transfer fewer a fastener). The
 object holds what the attempts share: the tunables, the camera (`eye.Eye`), the learnt offset
 (`learning.OffsetLearner`) and the servo's reference (`reference.ServoReference`).
 """
@@ -11,12 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from rapid.errors import DeviceError, RapidError
+from rapid.errors import DeviceError, KinematicsError, RapidError, WorkspaceViolation
 from rapid.plan.models import FASTENER_KINDS
 from rapid.skills.detect import MetalHeadDetector
 from rapid.skills.removal.eye import Eye
 from rapid.skills.removal.learning import OffsetLearner
-from rapid.skills.removal.one_part import remove_one
+from rapid.skills.removal.one_part import initial_target, remove_one
 from rapid.skills.removal.params import ApproachParams, RetryPolicy, ServoParams
 from rapid.skills.removal.progress import ProgressCallback, ProgressEvent, RemovalProgress
 from rapid.skills.removal.reference import (
@@ -43,6 +45,7 @@ class RemovalSkills:
         self.retry = retry or RetryPolicy()
         self.detector = MetalHeadDetector()
         self.eye = Eye(self.cell, self.spec, self.detector, ServoParams())
+        self.eye.hover_m = self.approach.hover_m
         self.learner = OffsetLearner()
         self.adaptive = False
         """`servo_retry` is running: learn and apply the systematic offset."""
@@ -50,6 +53,8 @@ class RemovalSkills:
         self.servo_reference: ServoReference | None = self._stored_servo_reference()
         """Recorded once per plan on the first seated socket of a servo strategy (and saved)."""
         self.T_world_battery = self.spec.T_world_battery()
+        self._next: tuple[str, Strategy] | None = None
+        """The part `remove_many` takes up next, and its strategy (`view_ahead`)."""
 
     @property
     def servo_params(self) -> ServoParams:
@@ -81,14 +86,18 @@ class RemovalSkills:
         notify = on_progress or (lambda _p: None)
         notify(RemovalProgress(ProgressEvent.ORDERED, len(ids)))
         out: list[RemovalOutcome] = []
-        for pid in ids:
-            removed = sum(o.removed for o in out)
-            notify(RemovalProgress(ProgressEvent.STARTING, len(ids), len(out), removed, pid))
-            self.checkpoint()
-            o = self.remove_one(pid, strategy)
-            out.append(o)
-            removed += o.removed
-            notify(RemovalProgress(ProgressEvent.DONE, len(ids), len(out), removed, pid, o))
+        try:
+            for k, pid in enumerate(ids):
+                removed = sum(o.removed for o in out)
+                notify(RemovalProgress(ProgressEvent.STARTING, len(ids), len(out), removed, pid))
+                self.checkpoint()
+                self._next = (ids[k + 1], strategy) if k + 1 < len(ids) else None
+                o = self.remove_one(pid, strategy)
+                out.append(o)
+                removed += o.removed
+                notify(RemovalProgress(ProgressEvent.DONE, len(ids), len(out), removed, pid, o))
+        finally:
+            self._next = None
         return self.second_pass(out, strategy, on_progress=on_progress)
 
     def second_pass(
@@ -121,7 +130,12 @@ class RemovalSkills:
                     )
                 )
             self.checkpoint()
-            again = self.remove_one(o.part_id, strategy)
+            nxt = again_ids[n + 1] if n + 1 < len(again_ids) else None
+            self._next = None if nxt is None else (out[nxt].part_id, strategy)
+            try:
+                again = self.remove_one(o.part_id, strategy)
+            finally:
+                self._next = None
             out[i] = RemovalOutcome(
                 again.part_id,
                 again.removed,
@@ -164,6 +178,28 @@ class RemovalSkills:
         depot = self.cell.arm.T_world_tcp()[:3, 3]
         res = order_tasks(np.array(pts), depot, spec=self.spec)
         return [have[i] for i in res.order] + rest
+
+    @property
+    def looks_ahead(self) -> bool:
+        """A next part to look from after this one, with a full camera to look with."""
+        return self._next is not None and self.cell.camera is not None
+
+    def view_ahead(self) -> np.ndarray | None:
+        """The configuration of the next part's first view (the camera over its first estimate),
+        prepared in the eye so that the part's first view is this one; None without a next part
+        (a single removal, the last of a run), or when it is removed already or has no view."""
+        if self._next is None:
+            return None
+        part_id, strategy = self._next
+        if self.store.part(part_id, self.session.plan_id).state.value == "removed":
+            return None
+        target = initial_target(self, part_id, strategy)
+        if target.p_world is None:
+            return None
+        try:
+            return self.eye.prepare_view(target.p_world)
+        except (KinematicsError, WorkspaceViolation):
+            return None
 
     def estimate(self, part_id: str) -> np.ndarray | None:
         """The part's position in `world` from the store (None without a pose) [m]."""

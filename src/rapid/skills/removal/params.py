@@ -16,6 +16,9 @@ __all__ = [
     "POST_CHECK_DEPTH_M",
     "UNSEEN_RUN_OUT_S",
     "POST_CHECK_RING_M",
+    "POST_CHECK_OUTER_M",
+    "AHEAD_AREA_RATIO",
+    "AHEAD_DEPTH_M",
     "LEARN_MIN",
 ]
 
@@ -32,6 +35,20 @@ proud, nuts more; the depth is quantised to 1 mm at the servo's standoff) [m].""
 POST_CHECK_RING_M = (0.0045, 0.006)
 """Inner and outer radius of the ring around the fastener's axis the post-check measures (on any
 head: M6 screw heads 7 mm, M8 nuts 6.5 mm in radius; outside the stud a removed nut leaves, 4 mm) [m]."""
+POST_CHECK_OUTER_M = (0.008, 0.010)
+"""Inner and outer radius of the annulus just outside every head, on the surface it is seated on:
+a look from another view compares the ring with it in the same frame (the camera's pose errors
+cancel there; removing the head leaves it as it was) [m]."""
+AHEAD_AREA_RATIO = 0.6
+AHEAD_DEPTH_M = 0.002
+"""From another view (`verify.seen_gone_from`) a head is gone only where both cues say so: what
+the detector finds at its place covers at most `AHEAD_AREA_RATIO` of the head's box before the
+attempt, and the ring lies at least `AHEAD_DEPTH_M` deeper against the annulus around it. Each
+cue alone can be fooled by a view's geometry; together they never were. Pack seeds 1 and 2 with
+the hand-eye error at 1 deg, 229 pairs of neighbours 4-11 cm apart: heads in place had box
+ratios 0.38-2.6 (0.38-0.47 where the head's boss merges with it in the first view) and depths
+-3 to +3 mm, never both past the bars (at most 1.0 mm where the ratio passed, at least 0.9 where
+the depth did); removed heads 0.14-0.42 and 1-9 mm, 195 of 229 past both [-, m]."""
 LEARN_MIN = 3
 """Seated fasteners needed before `servo_retry` applies the learnt systematic offset."""
 

@@ -105,17 +105,28 @@ def solve_task(cell, T_task: np.ndarray, lift_m: float) -> tuple[np.ndarray, np.
 
 
 def camera_view_pose(
-    cell, spec, T_seat_view: np.ndarray, p_world: np.ndarray, first: int = 0
+    cell,
+    spec,
+    T_seat_view: np.ndarray,
+    p_world: np.ndarray,
+    first: int = 0,
+    hover_m: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """TCP pose that puts the camera's optical axis through `p_world` at the standoff (the
-    IK's best-ranked configuration the collision model accepts with the servo's steps around it,
-    which keeps the arm out of the camera's view), trying the yaws from the `first`: (T, q)."""
+    configuration the collision model accepts with the servo's steps around it, which keeps the
+    arm out of the camera's view; with `hover_m`, weighing the move on to the hover `hover_m`
+    above the seat the view looks at), trying the yaws from the `first`: (T, q)."""
     T_task = task_pose(spec, p_world)
     err: Exception | None = None
     for yaw in _YAWS[first:] + _YAWS[:first]:
-        T_wt = yawed(T_task, yaw) @ T_seat_view
+        T_seat = yawed(T_task, yaw)
+        T_wt = T_seat @ T_seat_view
+        T_hover = None
+        if hover_m is not None:
+            T_hover = T_seat.copy()
+            T_hover[:3, 3] -= hover_m * T_seat[:3, 2]
         try:
-            return T_wt, cell.solve(T_wt, neighbourhood_m=SERVO_REACH_M)
+            return T_wt, cell.solve(T_wt, neighbourhood_m=SERVO_REACH_M, then=T_hover)
         except (KinematicsError, WorkspaceViolation) as exc:
             err = exc
     raise err  # type: ignore[misc]

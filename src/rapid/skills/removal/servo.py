@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from rapid.geometry import invert
-from rapid.skills.removal.eye import Eye, head_depth, ring_depth
+from rapid.skills.removal.eye import Eye, head_depth, reference_view
 from rapid.skills.removal.params import ServoParams
 from rapid.skills.removal.poses import plausible_depth
 from rapid.skills.removal.reference import ServoReference
-from rapid.skills.removal.target import ReferenceView, Target
+from rapid.skills.removal.target import Target
 
 __all__ = ["ServoResult", "visual_servo"]
 
@@ -92,15 +92,14 @@ def visual_servo(
         # as first seen, never its empty seat
         if target.reference is None or not target.servoed:
             z_top = float((invert(T_wc) @ np.append(p_head, 1.0))[2])
-            q_view = cell.arm.joint_positions()
-            ring = ring_depth(frame, u, v, z_top)
+            view = reference_view(frame, found, z_top, cell.arm.joint_positions())
             # a view whose ring the sensor's ghosts spoilt does not replace a usable one
             if (
-                ring is not None
+                view.ring_depth_m is not None
                 or target.reference is None
                 or target.reference.ring_depth_m is None
             ):
-                target.reference = ReferenceView(u, v, ring, z_top, q_view)
+                target.reference = view
         target.R_view = T_tcp[:3, :3]
         target.R_seat = T_tcp[:3, :3].copy()  # the approach keeps the view's orientation
         if float(np.linalg.norm(e)) * K.fx <= sp.tol_px:

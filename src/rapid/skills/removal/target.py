@@ -12,7 +12,7 @@ import numpy as np
 from rapid.perception.detector import Detection2D
 from rapid.store.evidence import CurrentProfile
 
-__all__ = ["Target", "ReferenceView", "Contact", "Sighting"]
+__all__ = ["Target", "ReferenceView", "WideReference", "Contact", "Sighting"]
 
 
 @dataclass(frozen=True)
@@ -33,13 +33,26 @@ class Sighting:
 class ReferenceView:
     """The post-check's reference: where the head appeared (u, v) [px], the median depth of the
     ring around it (`POST_CHECK_RING_M`; None when the sensor's ghosts spoilt it) [m], the head
-    top's depth [m], and the arm configuration `q_view` (7,) to look from again."""
+    top's depth [m], the arm configuration `q_view` (7,) to look from again, and where this view
+    put the head's top in `world` [m] (None: unknown)."""
 
     u_px: float
     v_px: float
     ring_depth_m: float | None
     z_top_m: float
     q_view: np.ndarray
+    p_top_world: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class WideReference:
+    """The head in place as the full camera saw it before the attempt, for a post-check from
+    another view (`verify.seen_gone_from`): how far the ring around its axis lay above the
+    annulus just outside it (`POST_CHECK_RING_M`, `POST_CHECK_OUTER_M`) [m], and the area of its
+    box at its depth [m^2]."""
+
+    ring_above_outer_m: float
+    box_area_m2: float
 
 
 @dataclass(frozen=True)
@@ -59,7 +72,8 @@ class Target:
     reference: the post-check's reference view; removal_profile: the current profile of an attempt
     whose post-check disagreed (kept for a later confirmation); R_view: the servo view's
     orientation; contacts: every contact so far; contact_ref: the contact of that attempt;
-    servoed: a servo converged on it; R_seat: the orientation the approach keeps; notes: why not.
+    servoed: a servo converged on it; R_seat: the orientation the approach keeps; wide: the
+    head in place in the full camera (a post-check from another view); notes: why not.
     """
 
     part_id: str
@@ -73,4 +87,5 @@ class Target:
     contact_ref: Contact | None = None
     servoed: bool = False
     R_seat: np.ndarray | None = None
+    wide: WideReference | None = None
     notes: list[str] = field(default_factory=list)

@@ -16,14 +16,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rapid.errors import KinematicsError, WorkspaceViolation
+from rapid.errors import KinematicsError, PlanningError, WorkspaceViolation
 from rapid.geometry import invert
-from rapid.skills.removal.eye import Eye, ring_depth
-from rapid.skills.removal.params import POST_CHECK_DEPTH_M, UNSEEN_RUN_OUT_S
-from rapid.skills.removal.target import ReferenceView, Target
+from rapid.skills.removal.eye import Eye, reference_view, ring_depth, seat_profile
+from rapid.skills.removal.params import (
+    AHEAD_AREA_RATIO,
+    AHEAD_DEPTH_M,
+    POST_CHECK_DEPTH_M,
+    UNSEEN_RUN_OUT_S,
+)
+from rapid.skills.removal.target import Target
 from rapid.store.evidence import Evidence, PostCheck, SensorKind
 
-__all__ = ["PostCheckResult", "pre_check", "post_check", "confirm_gone"]
+__all__ = ["PostCheckResult", "pre_check", "post_check", "seen_gone_from", "confirm_gone"]
 
 
 @dataclass(frozen=True)
@@ -46,17 +51,26 @@ def pre_check(eye: Eye, target: Target) -> None:
     if found is None:
         target.reference = None
         return
-    u, v = found.u_px, found.v_px
     z_top = float((invert(frame.T_world_camera) @ np.append(target.p_world, 1.0))[2])
-    target.reference = ReferenceView(u, v, ring_depth(frame, u, v, z_top), z_top, q)
+    target.reference = reference_view(frame, found, z_top, q)
 
 
-def post_check(eye: Eye, target: Target, loaded_s: float | None = None) -> PostCheckResult:
+def post_check(
+    eye: Eye,
+    target: Target,
+    loaded_s: float | None = None,
+    q_ahead: np.ndarray | None = None,
+) -> PostCheckResult:
     """Look again from the reference view (see the module docstring); `loaded_s`: how long the
     attempt's current was loaded [s] (what is left to go on where the camera never saw the head:
-    `UNSEEN_RUN_OUT_S`)."""
+    `UNSEEN_RUN_OUT_S`); `q_ahead`: the next fastener's view, to look from first
+    (`seen_gone_from`): the arm goes there next anyway."""
     if not eye.available:
         return PostCheckResult(True, 0.0, "no camera: current profile only")
+    if q_ahead is not None:
+        seen = seen_gone_from(eye, target, q_ahead)
+        if seen is not None:
+            return seen
     ref = target.reference
     try:
         found, frame, _ = eye.view(target, None if ref is None else ref.q_view)
@@ -94,6 +108,44 @@ def post_check(eye: Eye, target: Target, loaded_s: float | None = None) -> PostC
             "is left",
         )
     return PostCheckResult(False, 0.0, f"the head is still there ({1000 * deeper:+.1f} mm)")
+
+
+def seen_gone_from(eye: Eye, target: Target, q_view: np.ndarray) -> PostCheckResult | None:
+    """The post-check from another view, `q_view` (the next fastener's), in the full camera's
+    window around where the reference view put the head's top. Two cues must agree, each
+    against the head in place as the full camera saw it before the attempt (`target.wide`):
+    what the detector finds there (the head, or the rim of the hole it left, a stud) covers at
+    most `AHEAD_AREA_RATIO` of the head's box, and the ring around it lies at least
+    `AHEAD_DEPTH_M` deeper relative to the annulus just outside the head
+    (`POST_CHECK_OUTER_M`: both depths from one frame, so the camera's pose errors cancel).
+    None (look from the reference view instead) when it cannot say so: no wide reference, the
+    spot outside the window from `q_view` (then the arm does not go there first), nothing
+    detected there, or either cue says the head may be there. Only "gone" is taken from afar."""
+    ref, wide = target.reference, target.wide
+    if ref is None or ref.p_top_world is None or wide is None:
+        return None
+    if not eye.sees(ref.p_top_world, q_view):
+        return None
+    try:
+        eye.cell.move_to_joints(q_view, label="check view")
+    except (KinematicsError, PlanningError, WorkspaceViolation):
+        return None
+    look = eye.look_at(ref.p_top_world)
+    profile = None if look is None else seat_profile(look)
+    if profile is None:
+        return None
+    ring_above_outer, area = profile
+    deeper = wide.ring_above_outer_m - ring_above_outer
+    area_ratio = area / wide.box_area_m2
+    if deeper < AHEAD_DEPTH_M or area_ratio > AHEAD_AREA_RATIO:
+        return None
+    return PostCheckResult(
+        True,
+        float(min(1.0, deeper / (2 * AHEAD_DEPTH_M))),
+        f"seen from the next fastener's view: where the head was the surface is "
+        f"{1000 * deeper:.1f} mm deeper against the seat around it, and what is left there "
+        f"covers {area_ratio:.2f} of the head's box: only its seat is left",
+    )
 
 
 def confirm_gone(eye: Eye, target: Target) -> Evidence | None:
