@@ -110,6 +110,7 @@ class Executor:
         recovered = store.recover_interrupted(pid, actor="executor")
         plan = store.export_plan(pid)
         steps = [st for st in plan.steps if self.steps is None or st.id in self.steps]
+        self._run_steps = steps
         run_id = store.start_run(pid, actor="executor", meta={"strategy": self.strategy.value,
                                  "steps": [st.id for st in steps], "resumed": recovered})  # fmt: skip
         s.run_id = run_id
@@ -186,7 +187,8 @@ class Executor:
                 if any(e.data.get("step") == st.id for e in done):
                     need = []  # this step's scan finished: what it did not see, it did not see
                 if need:
-                    res = s.scan(step=st.id, parts=[p.id for p in fasteners])
+                    ids = [p.id for p in fasteners] + self._seen_with(st, parts)
+                    res = s.scan(step=st.id, parts=ids)
                     report.scan = res.as_dict()
             ids = [p.id for p in fasteners]
             if self.review is not None:
@@ -211,6 +213,23 @@ class Executor:
         if rep.failed:
             rep.status = "partial"
         return rep
+
+    def _seen_with(self, st, parts) -> list[str]:
+        """The pending fasteners of the run's steps right after `st` that its scan registers
+        too: while `st` and the robot steps after it hold fasteners only, removing them uncovers
+        nothing, so those steps start from the scene this scan sees (one scan instead of one a
+        step); the first step that is not (a human's, a cover) ends them."""
+        store, plan_id = self.session.store, self.session.plan_id
+        if any(not p.part.is_fastener for p in parts):
+            return []
+        steps = self._run_steps
+        out: list[str] = []
+        for nxt in steps[steps.index(st) + 1 :]:
+            nxt_parts = store.parts(plan_id, step=nxt.id)
+            if nxt.actor != Actor.ROBOT or any(not p.part.is_fastener for p in nxt_parts):
+                break
+            out += [p.id for p in nxt_parts if p.state.value not in ("removed", "skipped")]
+        return out
 
     def _progress(self, show=None):
         """The removal loop's callback: the bar (when shown), and after each part the run's cell

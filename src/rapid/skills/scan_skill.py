@@ -102,7 +102,8 @@ def scan(
     height_m: float = 0.40,
 ) -> ScanResult:
     """Scan `region` (x_min, y_min, x_max, y_max in `battery` [m]; default: around the plan's
-    fasteners of `step` or of `parts`, else the whole top) and register the fasteners seen."""
+    fasteners of `parts` (of any step) or else of `step`, else the whole top) and register the
+    fasteners seen; `step` names the scan in its `skill.scan.done` event."""
     from rapid.perception.memory import ObjectMemory
     from rapid.perception.pipeline import save_memory
     from rapid.perception.registration import NominalPart, Observed, register
@@ -114,7 +115,7 @@ def scan(
     plan_id = session._pid()
     parts = [
         p
-        for p in store.parts(plan_id, step=step)
+        for p in store.parts(plan_id, step=None if parts is not None else step)
         if p.part.is_fastener
         and p.pose is not None
         and p.state.value != "removed"

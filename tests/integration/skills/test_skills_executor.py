@@ -158,3 +158,38 @@ def test_the_executor_drives_its_progress_bar_from_the_skills_loop(twin_session,
     out = capsys.readouterr().out
     n = len(rep.outcomes)
     assert f"{n}/{n}" in out and f"removed {len(rep.steps[0].removed_by_robot)}" in out
+
+
+def test_one_scan_serves_the_fastener_steps_that_follow_it(twin_session):
+    # s01 and s02 hold fasteners only (removing them uncovers nothing): s01's scan registers
+    # both, and s02 starts without a scan of its own
+    s = twin_session(camera=True, seed=0)
+    rep = Executor(s, steps=["s01", "s02"], progress=False, max_parts=1).run()
+    assert rep.status == "completed"
+    scans = s.store.events(plan_id=s.plan_id, kind="skill.scan.done")
+    assert [e.data["step"] for e in scans] == ["s01"]
+    looked = set(scans[0].data["parts"])
+    s02_posed = {p.id for p in s.store.parts(s.plan_id, step="s02") if p.pose is not None}
+    assert len(s02_posed) == 68 and s02_posed <= looked
+    assert set(rep.steps[0].removed_by_robot) <= looked  # s01's own (max_parts: the first)
+    by_scan = {e.part_id for e in s.store.events(kind="part.registered") if e.actor == "scan"}
+    s02 = {p.id for p in s.store.parts(s.plan_id, step="s02")}
+    assert len(by_scan & s02) >= 60  # seen by s01's scan: s02's fasteners are registered too
+    assert all(st.removed_by_robot for st in rep.steps)  # one part of each, on those poses
+
+
+def test_a_scan_serves_later_steps_only_up_to_one_that_changes_the_scene(twin_session):
+    s = twin_session()
+    ex = Executor(s, progress=False)
+    ex._run_steps = s.store.export_plan(s.plan_id).steps
+    steps = {st.id: st for st in ex._run_steps}
+
+    def parts(step):
+        return s.store.parts(s.plan_id, step=step)
+
+    s02 = [p.id for p in parts("s02")]
+    assert ex._seen_with(steps["s01"], parts("s01")) == s02  # s02 next, fasteners only
+    assert ex._seen_with(steps["s02"], parts("s02")) == []  # s03: the cover plate, a person's
+    assert ex._seen_with(steps["s10"], parts("s10")) == []  # s11 empty, s12 a person's
+    ex._run_steps = [steps["s01"]]  # a run of s01 alone scans for s01 alone
+    assert ex._seen_with(steps["s01"], parts("s01")) == []
