@@ -69,6 +69,10 @@ _STILL = 1e-9
 TOUCH_M = 0.003
 """The end of a task's approach check above the head's estimate: below it the force-mode descent
 touches the head [m]."""
+DESCENT_PAST_M = 0.02
+"""How far past the head's estimate a force-mode descent may carry the socket (a head missed, the
+cover under it; the twin's force travel ends 2 cm past a head estimated 1 cm below the approach
+pose) [m]: a task's arm must stay clear of its own tool down there too."""
 HEADS_ZONE_M = 0.012
 """The layer above the cover the fastener heads stand in (the tallest 10 mm, plus 2 mm) [m]:
 free motion keeps the margin from its top; only a contact pose and the lines along a fastener's
@@ -131,6 +135,11 @@ class TransferPlan:
     @property
     def duration_s(self) -> float:
         return float(sum(p.duration_s for p in self.phases))
+
+
+def _folded(link: str, mounted: str) -> bool:
+    """`link` is one of the arm's and `mounted` the tool or the camera on its flange."""
+    return link.startswith("link") and mounted.startswith(("tool_", "camera"))
 
 
 class CellMotion:
@@ -368,7 +377,28 @@ class CellMotion:
         T_end = np.asarray(T_contact, dtype=float).copy()
         T_end[:3, 3] -= TOUCH_M * T_end[:3, 2]
         path = self.line_path(q_hover, T_end)
-        return path is not None and self.path_ok(path, resting=True)
+        if path is None or not self.path_ok(path, resting=True):
+            return False
+        # below: the descent's socket meets the head or the cover, which is its business; the
+        # arm must not fold onto its tool there (a forearm within the margin of the tool's mount
+        # on a descent that missed its head, taught, pack seed 9)
+        T_deep = T_end.copy()
+        T_deep[:3, 3] += (TOUCH_M + DESCENT_PAST_M) * T_end[:3, 2]
+        deep = self.line_path(path[-1], T_deep)
+        return deep is None or all(self._arm_clear(q) for q in deep[1:])
+
+    def _arm_clear(self, q: np.ndarray) -> bool:
+        """At `q`, no arm link within the margin of the tool or the camera on it (the arm folded
+        onto its own tool; what the socket meets down there is the descent's business)."""
+        d = self.model.data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(self.model.model, d)
+        mujoco.mj_collision(self.model.model, d)
+        for c in d.contact[: d.ncon]:
+            a, b = self.model.geom_name(c.geom1), self.model.geom_name(c.geom2)
+            if _folded(a, b) or _folded(b, a):
+                return False
+        return True
 
     def neighbourhood_ok(self, q: np.ndarray, reach_m: float) -> bool:
         """`q` and the TCP moved by `reach_m` along the world's +-x and +-y (gantry fixed)."""

@@ -252,6 +252,7 @@ def unscrew(
     descent_speed_m_s: float | None = None,
     retract_m: float = 0.05,
     retract_speed_m_s: float = 0.25,
+    T_retract: np.ndarray | None = None,
     checkpoint: Callable[[], None] | None = None,
     on_seated: Callable[[], None] | None = None,
 ) -> UnscrewResult:
@@ -260,7 +261,8 @@ def unscrew(
     T_world_above: the TCP's approach pose above the fastener (z into it) in `world`; force_n:
     the down-force (default `spec.safety.contact_force_n`); approach_speed_m_s: the straight line
     to the approach pose; descent_speed_m_s: the force-mode descent's speed the wait for contact
-    allows for (None: the approach's); retract_m: how far the TCP backs off
+    allows for (None: the approach's); T_retract: where the retract ends (the hover the
+    approach came from, whose line the task's checks covered), else retract_m: how far the TCP backs off
     along its z at the end (from the approach pose instead when that would leave the envelope);
     checkpoint: called once the approach pose is reached (the run control's pause / stop);
     on_seated: called once, the motor stopped, when the socket first seats (it must leave the
@@ -270,6 +272,8 @@ def unscrew(
     p = params or UnscrewParams()
     force = limits.check_force(spec, spec.safety.contact_force_n if force_n is None else force_n)
     T_above = limits.check_tcp_target(spec, T_world_above)
+    if T_retract is not None:
+        T_retract = limits.check_tcp_target(spec, T_retract)
     for capability, declared in (
         ("linear_moves", arm.supports_linear_moves),
         ("force_mode", arm.supports_force_mode),
@@ -298,7 +302,7 @@ def unscrew(
             arm.stop_force_mode()
     if contact is None:
         events += ["no contact", "force mode off"]
-        _retract(cell, T_above, retract_m, retract_speed_m_s)
+        _retract(cell, T_above, retract_m, retract_speed_m_s, T_retract)
         events.append("retracted")
         return UnscrewResult(Signature.NO_ENGAGEMENT, None, events=events)
     T_contact = arm.T_world_tcp()
@@ -345,7 +349,7 @@ def unscrew(
     if fault:
         nut.reset()
         events.append(f"fault {fault} reset")
-    _retract(cell, T_above, retract_m, retract_speed_m_s)
+    _retract(cell, T_above, retract_m, retract_speed_m_s, T_retract)
     events.append("retracted")
     return UnscrewResult(
         verdict.signature,
@@ -360,7 +364,19 @@ def unscrew(
     )
 
 
-def _retract(cell: Cell, T_above: np.ndarray, retract_m: float, speed_m_s: float) -> None:
+def _retract(
+    cell: Cell,
+    T_above: np.ndarray,
+    retract_m: float,
+    speed_m_s: float,
+    T_retract: np.ndarray | None = None,
+) -> None:
+    if T_retract is not None:
+        # back up the approach's own line: `retract_m` from where a backed-out fastener left
+        # the socket would end above the hover, where no check looked (a forearm 4 mm from the
+        # tool's body there, in the model)
+        cell.move_linear(np.asarray(T_retract, dtype=float), speed_m_s, label="retract")
+        return
     T = cell.arm.T_world_tcp()
     T[:3, 3] -= retract_m * T[:3, 2]
     if cell.spec.workspace.violation(T[:3, 3]) is not None:

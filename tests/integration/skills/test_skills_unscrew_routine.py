@@ -176,11 +176,17 @@ def _world(spec, state: PartState | None = None) -> World:
     )
 
 
-def _on_twin(spec, world, params: UnscrewParams):
+def _start_pose(world) -> np.ndarray:
+    """3 cm above the nut, the socket pointing down: where the approach starts (the hover)."""
+    T_fastener = world.ground_truth().parts["n1"].T_world_seat @ rot_x(math.pi)
+    return T_fastener @ translation(0.0, 0.0, -0.03)
+
+
+def _on_twin(spec, world, params: UnscrewParams, **kw):
     part = world.ground_truth().parts["n1"]
     T_fastener = part.T_world_seat @ rot_x(math.pi)
     T_above = T_fastener @ translation(0.0, 0.0, -APPROACH_M)
-    T_start = T_fastener @ translation(0.0, 0.0, -0.03)
+    T_start = _start_pose(world)
     with NutRunnerSimServer(spec, port=0, seed=1) as sim:
         arm = TwinArm(spec, world)
         cell = Cell(
@@ -189,10 +195,26 @@ def _on_twin(spec, world, params: UnscrewParams):
         try:
             with NutRunnerCoupling(spec, world, sim) as coupling:
                 arm.move_to_joints(GantryIK(spec).solve(T_start, world.q).best)
-                result = unscrew(cell, T_above, params=params, **SLOW)
+                result = unscrew(cell, T_above, params=params, **SLOW, **kw)
+                result.events.append(arm.T_world_tcp())  # where the routine left the TCP
         finally:
             cell.close()
     return result, coupling
+
+
+def test_the_retract_backs_up_the_approach_line_to_the_hover_it_came_from(spec):
+    # a nut backed out lifts the socket ~12 mm: `retract_m` from there ends above the hover,
+    # where no task check looked; with `T_retract` the TCP ends on the hover itself
+    world = _world(spec)
+    T_hover = _start_pose(world)
+    result, _ = _on_twin(spec, world, UnscrewParams(), T_retract=T_hover)
+    assert result.signature == Signature.REMOVED, result.events
+    np.testing.assert_allclose(result.events[-1][:3, 3], T_hover[:3, 3], atol=1e-4)
+    world = _world(spec)
+    result, _ = _on_twin(spec, world, UnscrewParams())  # retract_m = 3 cm, the hover's height
+    assert result.signature == Signature.REMOVED
+    above = float(result.events[-1][2, 3] - T_hover[2, 3])
+    assert above > 0.005, above  # without it: higher than the hover, by the nut's rise
 
 
 def test_on_the_twin_a_fastened_nut_backs_out(spec):

@@ -154,6 +154,7 @@ def _unscrew_at(
         descent_speed_m_s=a.descent_speed_m_s,
         retract_m=a.hover_m,
         retract_speed_m_s=a.retract_speed_m_s,
+        T_retract=T_hover,
         checkpoint=skills.checkpoint,
         on_seated=on_seated,
     )
