@@ -115,8 +115,8 @@ def run_attempt(
 
 
 def _keep_wide_reference(skills: RemovalSkills, target: Target) -> None:
-    """With a next fastener to look from, the head in place in the full camera, once, from the
-    view the camera has of it now (`verify.seen_gone_from`)."""
+    """With a next fastener to look from, the head in place as the camera's last look at it saw
+    it, once (`verify.seen_gone_from`)."""
     ref = target.reference
     if ref is None or ref.p_top_world is None or target.wide is not None:
         return

@@ -166,6 +166,7 @@ class Eye:
         self.detector = detector
         self.params = params
         self._prepared: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
+        self._last_look: tuple[Sighting | None, RGBDFrame] | None = None
         self.hover_m: float | None = None
         """The hover above the seat a view is followed by (`poses.camera_view_pose`)."""
 
@@ -203,7 +204,9 @@ class Eye:
         self.cell.clock.add(self.params.frame_s, "camera")
         K = frame.intrinsics
         gate = self.params.gate_px if gate_px is None else gate_px
-        return self._nearest(frame, K.cx, K.cy, gate), frame
+        found = self._nearest(frame, K.cx, K.cy, gate)
+        self._last_look = (found, frame)
+        return found, frame
 
     def camera_pose(self, q: np.ndarray) -> np.ndarray:
         """The camera's pose in `world` at the configuration `q`, as the cell's model has it."""
@@ -240,10 +243,14 @@ class Eye:
         return PointLook(self._nearest(win, u_w, v_w, VIEW_GATE_PX), win, u_w, v_w, float(c[2]))
 
     def wide_reference(self, p_top_world: np.ndarray) -> WideReference | None:
-        """The head whose top is at `p_top_world` as the full camera sees it from here, before
-        the attempt (None: not seen there, or no depth)."""
-        look = self.look_at(p_top_world)
-        profile = None if look is None else seat_profile(look)
+        """The head whose top is at `p_top_world` as the last `look` saw it, on the camera's axis
+        (the region-of-interest frame is the full camera's window there: no capture), before the
+        attempt (None: no head in that look, or no depth)."""
+        if self._last_look is None or self._last_look[0] is None:
+            return None
+        found, frame = self._last_look
+        c = invert(frame.T_world_camera) @ np.append(np.asarray(p_top_world, dtype=float), 1.0)
+        profile = seat_profile(PointLook(found, frame, found.u_px, found.v_px, float(c[2])))
         return None if profile is None else WideReference(*profile)
 
     def _nearest(self, frame, u0: float, v0: float, gate: float) -> Sighting | None:

@@ -47,8 +47,9 @@ attempt, and the ring lies at least `AHEAD_DEPTH_M` deeper against the annulus a
 cue alone can be fooled by a view's geometry; together they never were. Pack seeds 1 and 2 with
 the hand-eye error at 1 deg, 229 pairs of neighbours 4-11 cm apart: heads in place had box
 ratios 0.38-2.6 (0.38-0.47 where the head's boss merges with it in the first view) and depths
--3 to +3 mm, never both past the bars (at most 1.0 mm where the ratio passed, at least 0.9 where
-the depth did); removed heads 0.14-0.42 and 1-9 mm, 195 of 229 past both [-, m]."""
+-3 to +3 mm, never both past the bars (at most 1.0 mm where the ratio passed, at least 0.85
+where the depth did); removed heads mostly 0.14-0.42 and 1-10 mm, 167 of 194 past both with the
+reference from the region-of-interest frame (195 of 229 from a full frame) [-, m]."""
 LEARN_MIN = 3
 """Seated fasteners needed before `servo_retry` applies the learnt systematic offset."""
 

@@ -46,7 +46,7 @@ class ReferenceView:
 
 @dataclass(frozen=True)
 class WideReference:
-    """The head in place as the full camera saw it before the attempt, for a post-check from
+    """The head in place as the camera saw it on its axis before the attempt, for a post-check from
     another view (`verify.seen_gone_from`): how far the ring around its axis lay above the
     annulus just outside it (`POST_CHECK_RING_M`, `POST_CHECK_OUTER_M`) [m], and the area of its
     box at its depth [m^2]."""

@@ -113,7 +113,7 @@ def post_check(
 def seen_gone_from(eye: Eye, target: Target, q_view: np.ndarray) -> PostCheckResult | None:
     """The post-check from another view, `q_view` (the next fastener's), in the full camera's
     window around where the reference view put the head's top. Two cues must agree, each
-    against the head in place as the full camera saw it before the attempt (`target.wide`):
+    against the head in place as the camera saw it on its axis before the attempt (`target.wide`):
     what the detector finds there (the head, or the rim of the hole it left, a stud) covers at
     most `AHEAD_AREA_RATIO` of the head's box, and the ring around it lies at least
     `AHEAD_DEPTH_M` deeper relative to the annulus just outside the head
