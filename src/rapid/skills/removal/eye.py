@@ -17,7 +17,7 @@ import numpy as np
 
 from rapid.devices.interfaces import RGBDFrame
 from rapid.geometry import invert
-from rapid.kinematics.fk import fk_tcp
+from rapid.kinematics.fk import forward_kinematics
 from rapid.skills.removal.params import POST_CHECK_OUTER_M, POST_CHECK_RING_M, ServoParams
 from rapid.skills.removal.poses import camera_view_pose, seat_to_view
 from rapid.skills.removal.target import ReferenceView, Sighting, Target, WideReference
@@ -141,11 +141,19 @@ def window(frame, u: float, v: float, side_px: int = WINDOW_PX) -> RGBDFrame | N
     )
 
 
-def _in_window(K, T_world_camera: np.ndarray, p_world: np.ndarray) -> bool:
+def _project(K, T_world_camera: np.ndarray, p_world: np.ndarray) -> tuple[float, float, float]:
+    """Where `p_world` appears in the image (u, v) [px] and its depth [m]."""
     c = invert(T_world_camera) @ np.append(np.asarray(p_world, dtype=float), 1.0)
-    if c[2] <= K.depth_min_m:
+    z = float(c[2])
+    if z <= 0:
+        return math.nan, math.nan, z
+    return K.fx * c[0] / z + K.cx, K.fy * c[1] / z + K.cy, z
+
+
+def _in_window(K, T_world_camera: np.ndarray, p_world: np.ndarray) -> bool:
+    u, v, z = _project(K, T_world_camera, p_world)
+    if z <= K.depth_min_m:
         return False
-    u, v = K.fx * c[0] / c[2] + K.cx, K.fy * c[1] / c[2] + K.cy
     half = WINDOW_PX / 2
     return half <= u + 0.5 <= K.width - half and half <= v + 0.5 <= K.height - half
 
@@ -160,15 +168,17 @@ class Eye:
     """The cell's region-of-interest camera with the head detector (`params`: its gate, frame
     period and standoff)."""
 
-    def __init__(self, cell, spec, detector, params: ServoParams) -> None:
+    def __init__(
+        self, cell, spec, detector, params: ServoParams, hover_m: float | None = None
+    ) -> None:
         self.cell = cell
         self.spec = spec
         self.detector = detector
         self.params = params
+        self.hover_m = hover_m
+        """The hover above the seat a view is followed by (`poses.camera_view_pose`)."""
         self._prepared: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
         self._last_look: tuple[Sighting | None, RGBDFrame] | None = None
-        self.hover_m: float | None = None
-        """The hover above the seat a view is followed by (`poses.camera_view_pose`)."""
 
     @property
     def T_seat_view(self) -> np.ndarray:
@@ -208,18 +218,14 @@ class Eye:
         self._last_look = (found, frame)
         return found, frame
 
-    def camera_pose(self, q: np.ndarray) -> np.ndarray:
-        """The camera's pose in `world` at the configuration `q`, as the cell's model has it."""
-        spec = self.spec
-        return fk_tcp(spec, q) @ invert(spec.T_tool0_tcp()) @ spec.T_tool0_camera()
-
     def sees(self, p_world: np.ndarray, q: np.ndarray) -> bool:
         """From `q`, `p_world` would lie in front of the full camera and far enough inside its
         image for `look_at`'s window (the model's pose: the arm does not move)."""
         camera = self.cell.camera
         if camera is None:
             return False
-        return _in_window(camera.intrinsics, self.camera_pose(q), p_world)
+        T_world_camera = forward_kinematics(self.spec, q)["camera"]  # the model's, as a frame's
+        return _in_window(camera.intrinsics, T_world_camera, p_world)
 
     def look_at(self, p_world: np.ndarray) -> PointLook | None:
         """Capture the full camera and look in the window around where `p_world` appears (the
@@ -234,13 +240,12 @@ class Eye:
         K = frame.intrinsics
         if not _in_window(K, frame.T_world_camera, p_world):
             return None
-        c = invert(frame.T_world_camera) @ np.append(np.asarray(p_world, dtype=float), 1.0)
-        u, v = K.fx * c[0] / c[2] + K.cx, K.fy * c[1] / c[2] + K.cy
+        u, v, z = _project(K, frame.T_world_camera, p_world)
         win = window(frame, u, v)
         if win is None:
             return None
         u_w, v_w = u - (K.cx - win.intrinsics.cx), v - (K.cy - win.intrinsics.cy)
-        return PointLook(self._nearest(win, u_w, v_w, VIEW_GATE_PX), win, u_w, v_w, float(c[2]))
+        return PointLook(self._nearest(win, u_w, v_w, VIEW_GATE_PX), win, u_w, v_w, z)
 
     def wide_reference(self, p_top_world: np.ndarray) -> WideReference | None:
         """The head whose top is at `p_top_world` as the last `look` saw it, on the camera's axis
@@ -249,8 +254,8 @@ class Eye:
         if self._last_look is None or self._last_look[0] is None:
             return None
         found, frame = self._last_look
-        c = invert(frame.T_world_camera) @ np.append(np.asarray(p_top_world, dtype=float), 1.0)
-        profile = seat_profile(PointLook(found, frame, found.u_px, found.v_px, float(c[2])))
+        z = _project(frame.intrinsics, frame.T_world_camera, p_top_world)[2]
+        profile = seat_profile(PointLook(found, frame, found.u_px, found.v_px, z))
         return None if profile is None else WideReference(*profile)
 
     def _nearest(self, frame, u0: float, v0: float, gate: float) -> Sighting | None:

@@ -44,8 +44,9 @@ class RemovalSkills:
         self.unscrew_params = UnscrewParams()
         self.retry = retry or RetryPolicy()
         self.detector = MetalHeadDetector()
-        self.eye = Eye(self.cell, self.spec, self.detector, ServoParams())
-        self.eye.hover_m = self.approach.hover_m
+        self.eye = Eye(
+            self.cell, self.spec, self.detector, ServoParams(), hover_m=self.approach.hover_m
+        )
         self.learner = OffsetLearner()
         self.adaptive = False
         """`servo_retry` is running: learn and apply the systematic offset."""
